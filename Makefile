@@ -1,0 +1,57 @@
+# Two commands do all the set-up: `make run` and `make test`. Everything else is optional.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+TORCH_VERSION := 2.13.0
+STAMP_RUN := $(VENV)/.installed-run
+STAMP_DEV := $(VENV)/.installed-dev
+RUN_ARGS ?=
+
+.PHONY: run test install install-dev system-deps lint bench clean
+
+run: install system-deps
+	$(VENV)/bin/fsnet up $(RUN_ARGS)
+
+test: install-dev system-deps
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+install: $(STAMP_RUN)
+install-dev: $(STAMP_DEV)
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+
+# torch first, pinned: on machines without CUDA this takes the CPU build; an unpinned torch
+# pulled in by another package would download a multi-GB CUDA build.
+$(STAMP_RUN): pyproject.toml | $(PY)
+	$(PIP) install --quiet torch==$(TORCH_VERSION)
+	$(PIP) install --quiet -e .
+	touch $@
+
+$(STAMP_DEV): pyproject.toml $(STAMP_RUN)
+	$(PIP) install --quiet -e '.[dev]'
+	touch $@
+
+# Mesa EGL for headless rendering (pyrender through EGL on the CPU), installed only when missing.
+EGL_PACKAGES := libegl1 libgl1 libgl1-mesa-dri libegl-mesa0
+system-deps:
+	@missing=""; for p in $(EGL_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system packages:$$missing"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing >/dev/null; \
+	fi
+
+lint: install-dev
+	$(VENV)/bin/ruff check shared services tests
+
+bench: install system-deps
+	$(VENV)/bin/fsnet bench all
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info

@@ -1,0 +1,92 @@
+"""Building blocks shared by several messages: schema version, intrinsics, JSON codec."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, TypeVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from shared.messages.errors import MessageDecodeError
+
+#: Version of every message schema in this build. A receiver refuses other versions.
+SCHEMA_VERSION = 1
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Matrix3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
+BBoxXYXY = Annotated[list[float], Field(min_length=4, max_length=4,
+                                        description="(x1, y1, x2, y2) in pixels; see docs/conventions.md")]
+MAX_IMAGE_SIDE = 8192
+
+
+class Message(BaseModel):
+    """Base of every message: strict about unknown fields so typos fail loudly."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Intrinsics(Message):
+    """Pinhole intrinsics of an undistorted image, pixels; OpenCV pixel-centre convention."""
+
+    fx: float = Field(gt=0, le=1e5, description="focal length along x, pixels")
+    fy: float = Field(gt=0, le=1e5, description="focal length along y, pixels")
+    cx: float = Field(description="principal point x (column), pixels")
+    cy: float = Field(description="principal point y (row), pixels")
+    width: int = Field(gt=0, le=MAX_IMAGE_SIDE, description="image width, pixels")
+    height: int = Field(gt=0, le=MAX_IMAGE_SIDE, description="image height, pixels")
+
+    @model_validator(mode="after")
+    def _principal_point_near_image(self) -> Intrinsics:
+        # A principal point far outside the image is always a unit or ordering mistake.
+        if not (-self.width <= self.cx <= 2 * self.width and -self.height <= self.cy <= 2 * self.height):
+            raise ValueError(f"principal point ({self.cx}, {self.cy}) is far outside a "
+                             f"{self.width}x{self.height} image")
+        return self
+
+    def matrix(self) -> np.ndarray:
+        """The 3x3 float64 matrix K."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+#: The NOCS REAL275 camera, the default everywhere a camera is needed.
+REAL275_INTRINSICS = Intrinsics(fx=591.0125, fy=590.16775, cx=322.525, cy=244.11084, width=640, height=480)
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def check_schema_version(version: object, kind: str) -> None:
+    """Raise :class:`MessageDecodeError` unless ``version`` is this build's schema version."""
+    if version != SCHEMA_VERSION:
+        raise MessageDecodeError("schema_version", f"{kind} has schema_version {version!r}; "
+                                 f"this build reads version {SCHEMA_VERSION}")
+
+
+def validation_summary(err: ValidationError, limit: int = 3) -> str:
+    """A one-line summary of a pydantic error: ``field.path: message; ...``."""
+    parts = []
+    for e in err.errors()[:limit]:
+        loc = ".".join(str(p) for p in e["loc"]) or "(root)"
+        parts.append(f"{loc}: {e['msg']}")
+    more = len(err.errors()) - limit
+    return "; ".join(parts) + (f"; and {more} more" if more > 0 else "")
+
+
+def decode_json_message(payload: bytes | bytearray | memoryview | str, model: type[M], kind: str) -> M:
+    """Decode a JSON message, checking its schema version before its fields."""
+    try:
+        raw = json.loads(payload)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise MessageDecodeError("json", f"{kind} payload is not JSON ({e})") from None
+    if not isinstance(raw, dict):
+        raise MessageDecodeError("json", f"{kind} payload is a JSON {type(raw).__name__}, not an object")
+    check_schema_version(raw.get("schema_version"), kind)
+    try:
+        return model.model_validate(raw)
+    except ValidationError as e:
+        raise MessageDecodeError("fields", f"{kind}: {validation_summary(e)}") from None
+
+
+def encode_json_message(message: BaseModel) -> bytes:
+    """UTF-8 JSON of a message."""
+    return message.model_dump_json().encode()

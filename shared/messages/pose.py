@@ -1,0 +1,136 @@
+"""Pose estimation request and result: the body of ``POST /estimate`` and of the zenoh streams.
+
+- :class:`EstimateRequest` is the JSON request body of ``POST /estimate`` and the payload of a
+  query on ``fsnet/estimate``.
+- :class:`PoseEstimate` is the HTTP 200 response body and, byte for byte, the JSON payload
+  published on ``fsnet/poses/<camera_id>`` and the reply to ``fsnet/estimate``.
+
+FastAPI uses these classes as its request and response models, so the HTTP schema and the
+zenoh schema are the same objects and cannot drift apart.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from shared.categories import Category
+from shared.geometry.boxes import box_corners_cam
+from shared.geometry.rotations import matrix_to_quaternion_xyzw
+from shared.messages.common import (
+    SCHEMA_VERSION,
+    BBoxXYXY,
+    Intrinsics,
+    Matrix3,
+    Message,
+    Vec3,
+    decode_json_message,
+    encode_json_message,
+)
+
+PNG_BASE64_MAX = 64 * 1024 * 1024
+
+
+class DepthImage(Message):
+    png_base64: str = Field(min_length=1, max_length=PNG_BASE64_MAX, description="base64 of a 16-bit PNG")
+    scale_m: float = Field(default=0.001, gt=0, le=1.0, description="metres per depth unit (0.001: millimetres)")
+
+
+class ColorImage(Message):
+    png_base64: str = Field(min_length=1, max_length=PNG_BASE64_MAX, description="base64 of an 8-bit PNG or JPEG")
+
+
+class Detection(Message):
+    """A 2D detection: which category is where in the image."""
+
+    category: Category
+    bbox_xyxy: BBoxXYXY
+    score: float = Field(default=1.0, ge=0, le=1)
+
+
+class EstimateRequest(Message):
+    """Request direction: an RGB-D frame and the 2D detections to estimate poses for."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    camera_id: str = Field(default="cam0", min_length=1, max_length=128)
+    frame_id: str = Field(default="camera_color_optical_frame", max_length=256)
+    stamp_ns: int = Field(default=0, ge=0, description="capture time of the frame, ns since the Unix epoch")
+    intrinsics: Intrinsics
+    depth: DepthImage
+    rgb: ColorImage | None = None
+    detections: list[Detection] = Field(min_length=1, max_length=256, description=(
+        "objects to estimate, at least one: there is no 2D detector yet, so detections are required"))
+
+
+class ObjectPose(Message):
+    """Result for one detection, in the order of the request's detections.
+
+    Pose fields are None exactly when ``error`` says why this detection could not be estimated.
+    """
+
+    category: Category
+    score: float
+    bbox_xyxy: BBoxXYXY
+    rotation: Matrix3 | None = Field(default=None, description="R_cam_from_obj, row-major")
+    quaternion_xyzw: list[float] | None = Field(default=None, min_length=4, max_length=4)
+    translation_m: Vec3 | None = Field(default=None, description="t_cam_from_obj, metres")
+    size_m: Vec3 | None = Field(default=None, description="box extents (x, y, z) in the object frame, metres")
+    corners_m: list[Vec3] | None = Field(default=None, min_length=8, max_length=8,
+                                         description="box corners in the camera frame, order of docs/conventions.md")
+    error: str | None = Field(default=None, description="why no pose was estimated; None on success")
+    instance_id: int | None = Field(default=None, description="ground-truth instance id, for synthetic frames")
+
+
+class TimingMs(Message):
+    decode: float = Field(ge=0)
+    model: float = Field(ge=0)
+    total: float = Field(ge=0)
+
+
+class PoseEstimate(Message):
+    """Response direction: poses of every requested object in one frame."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    model_version: str
+    camera_id: str
+    frame_id: str
+    stamp_ns: int = Field(ge=0, description="capture time of the source frame (not of the inference)")
+    source_seq: int | None = Field(default=None, description="sequence number of the source frame, when streamed")
+    objects: list[ObjectPose]
+    timing_ms: TimingMs
+
+
+def object_pose(category: str, score: float, bbox_xyxy: list[float], rotation: np.ndarray,
+                translation_m: np.ndarray, size_m: np.ndarray, instance_id: int | None = None) -> ObjectPose:
+    """A successful :class:`ObjectPose` with the quaternion and corners derived from R, t, size."""
+    R = np.asarray(rotation, dtype=np.float64)
+    return ObjectPose(category=category, score=score, bbox_xyxy=list(bbox_xyxy), rotation=R.tolist(),
+                      quaternion_xyzw=matrix_to_quaternion_xyzw(R).tolist(),
+                      translation_m=np.asarray(translation_m, dtype=np.float64).tolist(),
+                      size_m=np.asarray(size_m, dtype=np.float64).tolist(),
+                      corners_m=box_corners_cam(R, translation_m, size_m).tolist(), instance_id=instance_id)
+
+
+def failed_object_pose(category: str, score: float, bbox_xyxy: list[float], error: str,
+                       instance_id: int | None = None) -> ObjectPose:
+    """An :class:`ObjectPose` without a pose, carrying the reason."""
+    return ObjectPose(category=category, score=score, bbox_xyxy=list(bbox_xyxy), error=error,
+                      instance_id=instance_id)
+
+
+def encode_pose_estimate(estimate: PoseEstimate) -> bytes:
+    return encode_json_message(estimate)
+
+
+def decode_pose_estimate(payload: bytes | bytearray | memoryview | str) -> PoseEstimate:
+    return decode_json_message(payload, PoseEstimate, "pose estimate")
+
+
+def encode_estimate_request(request: EstimateRequest) -> bytes:
+    return encode_json_message(request)
+
+
+def decode_estimate_request(payload: bytes | bytearray | memoryview | str) -> EstimateRequest:
+    return decode_json_message(payload, EstimateRequest, "estimate request")

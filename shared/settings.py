@@ -1,0 +1,41 @@
+"""Typed settings: ``FSNET_*`` environment variables, overridden by CLI flags, validated at start-up."""
+
+from __future__ import annotations
+
+from typing import Any, TypeVar
+
+from pydantic import ValidationError
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+S = TypeVar("S", bound=BaseSettings)
+
+
+class FsnetSettings(BaseSettings):
+    """Base of every service's settings: fields read ``FSNET_<FIELD>`` from the environment."""
+
+    model_config = SettingsConfigDict(env_prefix="FSNET_", extra="forbid", frozen=True)
+
+
+class SettingsError(ValueError):
+    """A bad setting, with a one-line message naming the setting, its value and the problem."""
+
+
+def load_settings(cls: type[S], **overrides: Any) -> S:
+    """Build ``cls`` from the environment, with non-None ``overrides`` (CLI flags) on top.
+
+    Raises:
+        SettingsError: one line per invalid setting, e.g.
+            ``invalid setting zenoh_mode (FSNET_ZENOH_MODE) = 'rooter': Input should be 'peer', ...``
+    """
+    given = {k: v for k, v in overrides.items() if v is not None}
+    try:
+        return cls(**given)
+    except ValidationError as e:
+        lines = []
+        for err in e.errors():
+            field = str(err["loc"][0]) if err["loc"] else "(settings)"
+            env = f"FSNET_{field.upper()}"
+            value = err.get("input")
+            msg = err["msg"].removeprefix("Value error, ")
+            lines.append(f"invalid setting {field} ({env}) = {value!r}: {msg}")
+        raise SettingsError("; ".join(lines)) from None

@@ -1,0 +1,11 @@
+"""Zenoh transport: sessions from settings, per-stream QoS, decoding subscribers."""
+
+from shared.transport.qos import FRAMES_QOS, MODELS_QOS, POSES_QOS, StreamQoS, declare_publisher
+from shared.transport.session import open_session, zenoh_config
+from shared.transport.settings import ZenohSettings, check_endpoint
+from shared.transport.subscribers import DecodingSubscriber, ReceiveStats
+
+__all__ = [
+    "FRAMES_QOS", "MODELS_QOS", "POSES_QOS", "DecodingSubscriber", "ReceiveStats", "StreamQoS",
+    "ZenohSettings", "check_endpoint", "declare_publisher", "open_session", "zenoh_config",
+]

@@ -1,0 +1,83 @@
+"""The ``fsnet`` command: the composition root, the one place that knows every service."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from services.errors import fail
+from services.render import cli as render_cli
+
+app = typer.Typer(name="fsnet", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+                  help="FS-Net with flexible vector rotation: render, train and serve category-level 6D pose.")
+bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: print figures, --json PATH writes them.")
+app.add_typer(bench_app, name="bench")
+
+app.command("render")(render_cli.render)
+app.command("dataset")(render_cli.dataset)
+
+JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the figures to PATH as flat JSON")]
+
+
+@app.callback()
+def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="debug logging")] = False) -> None:
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
+@app.command()
+def train() -> None:
+    """Train FS-Net on frames from zenoh and/or a BOP dataset."""
+    raise fail("fsnet train is not built yet (issue #4)", code=3)
+
+
+@app.command()
+def serve() -> None:
+    """Serve POST /estimate over HTTP and stream poses over zenoh."""
+    raise fail("fsnet serve is not built yet (issue #5)", code=3)
+
+
+@app.command("eval")
+def evaluate() -> None:
+    """Evaluate a checkpoint on a BOP dataset with the NOCS metrics."""
+    raise fail("fsnet eval is not built yet (issue #6)", code=3)
+
+
+@app.command()
+def up() -> None:
+    """Run the whole pipeline locally: zenoh router, render workers, trainer, inference."""
+    raise fail("fsnet up is not built yet (issue #8)", code=3)
+
+
+@bench_app.command("transport")
+def bench_transport(
+    frames: Annotated[int, typer.Option(min=10, help="frames in the throughput phase")] = 2000,
+    latency_frames: Annotated[int, typer.Option(min=10, help="frames in the paced latency phase")] = 300,
+    rate_hz: Annotated[float, typer.Option(min=1.0, help="rate of the latency phase")] = 200.0,
+    json_path: JsonOpt = None,
+) -> None:
+    """Frame messages vs raw zenoh bytes of the same size, publisher and subscriber in two processes."""
+    from shared.bench.report import write_json
+    from shared.bench.transport import run_transport_bench
+
+    figures = run_transport_bench(frames=frames, latency_frames=latency_frames, rate_hz=rate_hz)
+    typer.echo(f"payload {figures['payload_bytes'] / 1e6:.2f} MB (640x480 RGB-D, 5 objects)")
+    typer.echo(f"frame messages : {figures['frames_per_s']:8.0f} frames/s {figures['mb_per_s']:8.0f} MB/s  "
+               f"p50 {figures['p50_ms']:.2f} ms  p99 {figures['p99_ms']:.2f} ms  "
+               f"({figures['frames_received']}/{figures['frames_sent']} received)")
+    typer.echo(f"raw zenoh bytes: {figures['raw_frames_per_s']:8.0f} frames/s {figures['raw_mb_per_s']:8.0f} MB/s  "
+               f"p50 {figures['raw_p50_ms']:.2f} ms  p99 {figures['raw_p99_ms']:.2f} ms  "
+               f"({figures['raw_received']}/{figures['raw_sent']} received)")
+    typer.echo(f"ratio {figures['ratio']:.2f}")
+    write_json(json_path, figures)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

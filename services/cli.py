@@ -18,6 +18,7 @@ app.add_typer(bench_app, name="bench")
 
 app.command("render")(render_cli.render)
 app.command("dataset")(render_cli.dataset)
+bench_app.command("render")(render_cli.bench_render)
 
 JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the figures to PATH as flat JSON")]
 

@@ -17,4 +17,9 @@ def dataset() -> None:
     raise fail("fsnet dataset is not built yet (issue #3)", code=3)
 
 
-__all__ = ["render", "dataset", "typer"]
+def bench_render() -> None:
+    """Service render path vs a bare pyrender loop over the same scenes."""
+    raise fail("fsnet bench render is not built yet (issue #3)", code=3)
+
+
+__all__ = ["bench_render", "dataset", "render", "typer"]

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.bench.report import percentile_ms
 from shared.messages import REAL275_INTRINSICS, Frame, FrameMeta, ObjectAnnotation, decode_frame, encode_frame
 from shared.messages.frame import make_frame
 from shared.transport import FRAMES_QOS, DecodingSubscriber, ZenohSettings, declare_publisher, open_session
-from shared.bench.report import percentile_ms
 
 _STAMP = struct.Struct("<qq")  # raw mode: (seq, send time ns) at the start of the payload
 

@@ -80,7 +80,8 @@ def decode_json_message(payload: bytes | bytearray | memoryview | str, model: ty
         raise MessageDecodeError("json", f"{kind} payload is not JSON ({e})") from None
     if not isinstance(raw, dict):
         raise MessageDecodeError("json", f"{kind} payload is a JSON {type(raw).__name__}, not an object")
-    check_schema_version(raw.get("schema_version"), kind)
+    # A missing version means "the current one" (HTTP clients omit it); a different one is refused.
+    check_schema_version(raw.get("schema_version", SCHEMA_VERSION), kind)
     try:
         return model.model_validate(raw)
     except ValidationError as e:

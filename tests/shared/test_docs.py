@@ -1,0 +1,45 @@
+"""docs/messages.md must list exactly the fields the message classes have."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from shared.messages import (
+    EstimateRequest,
+    FrameMeta,
+    ModelAnnouncement,
+    ObjectAnnotation,
+    ObjectPose,
+    PoseEstimate,
+)
+
+DOC = (Path(__file__).resolve().parents[2] / "docs" / "messages.md").read_text()
+
+
+def documented_fields(section: str) -> set[str]:
+    """Backticked names in the first column of the table that follows the line naming ``section``."""
+    start = DOC.index(section)
+    lines = DOC[start:].splitlines()[1:]
+    fields, in_table = set(), False
+    for line in lines:
+        if line.startswith("| field"):
+            in_table = True
+            continue
+        if in_table and not line.startswith("|"):
+            break
+        match = re.match(r"\| `([a-z_0-9]+)` \|", line)
+        if in_table and match:
+            fields.add(match.group(1))
+    return fields
+
+
+@pytest.mark.parametrize("cls, section", [
+    (FrameMeta, "`FrameMeta`:"), (ObjectAnnotation, "`ObjectAnnotation`:"),
+    (EstimateRequest, "## EstimateRequest"), (PoseEstimate, "## PoseEstimate"),
+    (ObjectPose, "`ObjectPose`:"), (ModelAnnouncement, "## ModelAnnouncement"),
+])
+def test_every_field_is_documented(cls, section):
+    assert documented_fields(section) == set(cls.model_fields)

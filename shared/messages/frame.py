@@ -49,8 +49,10 @@ class ObjectAnnotation(Message):
     instance_id: int = Field(ge=1, le=65535, description="value of this object's pixels in ``mask``")
     category: Category
     mesh_id: str = Field(min_length=1, description="identifier of the mesh, e.g. 'procedural/mug/000123'")
-    rotation: Matrix3 = Field(description="R_cam_from_obj, row-major 3x3; columns are the object axes in the camera frame")
-    translation_m: Vec3 = Field(description="t_cam_from_obj: object-frame origin (box centre) in the camera frame, metres")
+    rotation: Matrix3 = Field(
+        description="R_cam_from_obj, row-major 3x3; columns are the object axes in the camera frame")
+    translation_m: Vec3 = Field(
+        description="t_cam_from_obj: object-frame origin (box centre) in the camera frame, metres")
     size_m: Vec3 = Field(description="tight box extents (x, y, z) in the object frame, metres")
     bbox_xyxy: BBoxXYXY | None = Field(description="2D box of the visible mask, None when no pixel is visible")
     visible_fraction: float = Field(ge=0, le=1, description="visible pixels / pixels of the object rendered alone")

@@ -1,0 +1,1 @@
+"""Training: checkpoints, the training loop, distributed set-up (used by services/train)."""

@@ -1,0 +1,217 @@
+"""Training checkpoints: safetensors + JSON only, written atomically, the last K kept.
+
+Layout of a run folder::
+
+    runs/<name>/checkpoints/
+        step-000500/
+            model.safetensors        network weights (what inference loads)
+            model.json               the model config that rebuilds the network, plus metadata
+            optimizer.safetensors    optimizer tensors, keys "state.<param index>.<name>"
+            train_state.json         step, optimizer param groups, scheduler, RNG states, train config
+        step-001000/ ...
+        LATEST                       name of the newest complete checkpoint directory
+
+A checkpoint directory is written under a temporary name and renamed into place only once
+every file is on disk (fsync'd), then ``LATEST`` is replaced atomically. A kill -9 at any
+moment therefore leaves the previous checkpoint complete and ``LATEST`` pointing at it.
+Nothing is ever unpickled: tensors come from safetensors, everything else from JSON.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+CHECKPOINTS_DIR = "checkpoints"
+LATEST = "LATEST"
+MODEL_WEIGHTS = "model.safetensors"
+MODEL_JSON = "model.json"
+OPTIMIZER_WEIGHTS = "optimizer.safetensors"
+TRAIN_STATE = "train_state.json"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, incomplete, or does not match what is asked of it."""
+
+
+def step_dir_name(step: int) -> str:
+    return f"step-{step:06d}"
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    with open(path, "w") as f:
+        json.dump(obj, f, indent=2, sort_keys=True)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _save_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> None:
+    save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(path))
+    with open(path, "rb+") as f:
+        os.fsync(f.fileno())
+
+
+def optimizer_to_flat(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """Split an optimizer state dict into tensors (for safetensors) and JSON-able rest."""
+    state = optimizer.state_dict()
+    tensors: dict[str, torch.Tensor] = {}
+    scalars: dict[str, dict[str, Any]] = {}
+    for index, entries in state["state"].items():
+        for name, value in entries.items():
+            if torch.is_tensor(value):
+                tensors[f"state.{index}.{name}"] = value
+            else:
+                scalars.setdefault(str(index), {})[name] = value
+    return tensors, {"param_groups": state["param_groups"], "scalars": scalars}
+
+
+def optimizer_from_flat(tensors: dict[str, torch.Tensor], rest: dict[str, Any]) -> dict[str, Any]:
+    """The inverse of :func:`optimizer_to_flat`: a state dict for ``optimizer.load_state_dict``."""
+    state: dict[int, dict[str, Any]] = {}
+    for key, value in tensors.items():
+        _, index, name = key.split(".", 2)
+        state.setdefault(int(index), {})[name] = value
+    for index, entries in rest.get("scalars", {}).items():
+        state.setdefault(int(index), {}).update(entries)
+    return {"state": state, "param_groups": rest["param_groups"]}
+
+
+def rng_state(generators: dict[str, np.random.Generator | torch.Generator]) -> dict[str, Any]:
+    """Global torch RNG states plus the named generators' states, all as JSON-able values."""
+    out: dict[str, Any] = {"torch_cpu": torch.get_rng_state().tolist()}
+    if torch.cuda.is_available():
+        out["torch_cuda"] = [s.tolist() for s in torch.cuda.get_rng_state_all()]
+    for name, gen in generators.items():
+        if isinstance(gen, np.random.Generator):
+            out[f"numpy.{name}"] = gen.bit_generator.state
+        else:
+            out[f"torch.{name}"] = gen.get_state().tolist()
+    return out
+
+
+def set_rng_state(state: dict[str, Any], generators: dict[str, np.random.Generator | torch.Generator]) -> None:
+    """Restore what :func:`rng_state` saved, into the global torch RNGs and the named generators."""
+    torch.set_rng_state(torch.tensor(state["torch_cpu"], dtype=torch.uint8))
+    if "torch_cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all([torch.tensor(s, dtype=torch.uint8) for s in state["torch_cuda"]])
+    for name, gen in generators.items():
+        if isinstance(gen, np.random.Generator):
+            gen.bit_generator.state = state[f"numpy.{name}"]
+        else:
+            gen.set_state(torch.tensor(state[f"torch.{name}"], dtype=torch.uint8))
+
+
+@dataclass(frozen=True)
+class SavedCheckpoint:
+    path: Path
+    step: int
+    sha256: str
+    nbytes: int
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def save_checkpoint(run_dir: Path, step: int, model_state: dict[str, torch.Tensor], model_json: dict[str, Any],
+                    optimizer: torch.optim.Optimizer | None, train_state: dict[str, Any], keep_last: int = 3
+                    ) -> SavedCheckpoint:
+    """Write ``step-XXXXXX`` atomically under ``run_dir/checkpoints``, point LATEST at it, prune old ones."""
+    root = Path(run_dir) / CHECKPOINTS_DIR
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / step_dir_name(step)
+    tmp = root / f".{final.name}.tmp-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    _save_tensors(tmp / MODEL_WEIGHTS, model_state)
+    _write_json(tmp / MODEL_JSON, model_json)
+    state = dict(train_state, step=step)
+    if optimizer is not None:
+        opt_tensors, opt_rest = optimizer_to_flat(optimizer)
+        _save_tensors(tmp / OPTIMIZER_WEIGHTS, opt_tensors)
+        state["optimizer"] = opt_rest
+    _write_json(tmp / TRAIN_STATE, state)
+    _fsync_dir(tmp)
+    if final.exists():  # re-saving the same step (a resumed run): replace it whole
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    latest_tmp = root / f".{LATEST}.tmp-{os.getpid()}"
+    latest_tmp.write_text(final.name + "\n")
+    os.replace(latest_tmp, root / LATEST)
+    _fsync_dir(root)
+    _prune(root, keep_last)
+    weights = final / MODEL_WEIGHTS
+    return SavedCheckpoint(path=final, step=step, sha256=file_sha256(weights), nbytes=weights.stat().st_size)
+
+
+def _prune(root: Path, keep_last: int) -> None:
+    complete = sorted(p for p in root.glob("step-*") if p.is_dir())
+    for old in complete[:-keep_last] if keep_last > 0 else []:
+        shutil.rmtree(old, ignore_errors=True)
+    for stale in root.glob(".step-*.tmp-*"):  # left by a process killed mid-write
+        shutil.rmtree(stale, ignore_errors=True)
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint of a run, or None when it has none."""
+    root = Path(run_dir) / CHECKPOINTS_DIR
+    pointer = root / LATEST
+    if pointer.is_file():
+        candidate = root / pointer.read_text().strip()
+        if is_complete(candidate):
+            return candidate
+    complete = sorted(p for p in root.glob("step-*") if is_complete(p))
+    return complete[-1] if complete else None
+
+
+def is_complete(path: Path) -> bool:
+    return (path / MODEL_WEIGHTS).is_file() and (path / MODEL_JSON).is_file() and (path / TRAIN_STATE).is_file()
+
+
+@dataclass
+class LoadedCheckpoint:
+    path: Path
+    model_state: dict[str, torch.Tensor]
+    model_json: dict[str, Any]
+    train_state: dict[str, Any]
+    optimizer_state: dict[str, Any] | None
+
+
+def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> LoadedCheckpoint:
+    """Read a checkpoint directory (safetensors + JSON, no pickle)."""
+    path = Path(path)
+    if not is_complete(path):
+        raise CheckpointError(f"{path} is not a complete checkpoint (needs {MODEL_WEIGHTS}, {MODEL_JSON}, "
+                              f"{TRAIN_STATE})")
+    device = str(map_location)
+    model_state = load_file(str(path / MODEL_WEIGHTS), device=device)
+    model_json = json.loads((path / MODEL_JSON).read_text())
+    train_state = json.loads((path / TRAIN_STATE).read_text())
+    optimizer_state = None
+    if (path / OPTIMIZER_WEIGHTS).is_file() and "optimizer" in train_state:
+        optimizer_state = optimizer_from_flat(load_file(str(path / OPTIMIZER_WEIGHTS), device=device),
+                                              train_state["optimizer"])
+    return LoadedCheckpoint(path, model_state, model_json, train_state, optimizer_state)

@@ -8,8 +8,10 @@ from typing import Annotated
 
 import typer
 
-from services.errors import fail
+from services.errors import fail, settings_or_exit
 from services.render import cli as render_cli
+from shared.transport.options import ZenohConnectOpt, ZenohListenOpt, zenoh_overrides
+from shared.transport.settings import ZenohSettings
 
 app = typer.Typer(name="fsnet", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="FS-Net with flexible vector rotation: render, train and serve category-level 6D pose.")
@@ -51,6 +53,23 @@ def evaluate() -> None:
 def up() -> None:
     """Run the whole pipeline locally: zenoh router, render workers, trainer, inference."""
     raise fail("fsnet up is not built yet (issue #8)", code=3)
+
+
+@app.command()
+def router(
+    zenoh_listen: ZenohListenOpt = None,
+    zenoh_connect: ZenohConnectOpt = None,
+) -> None:
+    """Run a zenoh router (the hub that render, train and infer connect to)."""
+    from shared.pipeline.signals import stop_event_on_signals
+    from shared.transport.router import run_router
+
+    settings = settings_or_exit(ZenohSettings, **zenoh_overrides("router", zenoh_connect, zenoh_listen or
+                                                                  ["tcp/127.0.0.1:7447"]))
+    try:
+        run_router(settings, stop_event_on_signals())
+    except RuntimeError as e:
+        raise fail(str(e)) from None
 
 
 @bench_app.command("transport")

@@ -1,0 +1,1 @@
+"""Running the services together on one machine (``fsnet up``): child-process supervision."""

@@ -1,0 +1,227 @@
+"""Per-object preprocessing: a 2D box on a depth image -> windowed, back-projected, sampled points.
+
+The trainer (on a jittered ground-truth box) and the inference service (on a detection box) both
+call :func:`crop_object`, so that training and test inputs are made by the same code; only the box
+source differs. Nothing here looks at ground truth.
+
+CONVENTIONS
+- ``depth_m`` (H, W) is z-depth in metres; 0 or non-finite means no measurement. ``K`` is the
+  3x3 pinhole matrix in pixels. Both as in geometry/camera.py.
+- ``bbox_xyxy = (x1, y1, x2, y2)`` in pixels; the pixels inside it are those of
+  ``geometry.bbox_pixel_slices`` (centre (u, v) with ``x1 - 0.5 <= u < x2 - 0.5``, same for v).
+- Points are in the camera frame (OpenCV), metres, NOT centred. ``pixels_vu`` are (row, column)
+  indices into the full image.
+- 3D window: a sphere of radius ``r`` around a centre estimate ``c`` made from the crop itself,
+  ``c`` = coordinate-wise median of the valid points whose pixels lie in the central
+  ``centre_fraction`` of the box (of all its valid points when that part has none), and
+  ``r = radius_scale * |mean_size_m(category)|`` (the category's mean box diagonal).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.categories import mean_size_m
+from shared.data.skips import SkipReason
+from shared.geometry import backproject_pixels, bbox_pixel_slices
+
+
+@dataclass(frozen=True)
+class CropConfig:
+    """How a box becomes network input points; the same values at training and inference.
+
+    Attributes:
+        n_points: points per object handed to the network (the preset's point count).
+        min_points: fewest valid points in box and window for a usable crop; fewer gives
+            ``SkipReason.FEW_VALID_POINTS``.
+        radius_scale: window radius in units of the category's mean box diagonal. 1.0 keeps the
+            whole object while the centre estimate lies on its surface and the object is at most
+            about 1.4x the mean size, and cuts the far background.
+        centre_fraction: side of the central part of the box, as a fraction of the box side, whose
+            points make the centre estimate (the box centre is on the object far more often than
+            its rim).
+    """
+
+    n_points: int = 1028
+    min_points: int = 32
+    radius_scale: float = 1.0
+    centre_fraction: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.n_points < 1:
+            raise ValueError(f"CropConfig.n_points must be >= 1, got {self.n_points}")
+        if self.min_points < 1:
+            raise ValueError(f"CropConfig.min_points must be >= 1, got {self.min_points}")
+        if not self.radius_scale > 0:
+            raise ValueError(f"CropConfig.radius_scale must be > 0, got {self.radius_scale}")
+        if not 0 < self.centre_fraction <= 1:
+            raise ValueError(f"CropConfig.centre_fraction must be in (0, 1], got {self.centre_fraction}")
+
+
+@dataclass(frozen=True, eq=False)
+class WindowedPoints:
+    """Every valid point of a box that lies in its 3D window, before sampling.
+
+    Attributes:
+        points_cam_m: (M, 3) float64 camera-frame points, in row-major pixel order.
+        pixels_vu: (M, 2) int64 (row, column) of each point in the full image.
+        centre_cam_m: (3,) float64 window centre estimate, camera frame, metres.
+        window_radius_m: radius of the spherical window, metres.
+    """
+
+    points_cam_m: np.ndarray
+    pixels_vu: np.ndarray
+    centre_cam_m: np.ndarray
+    window_radius_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectPoints:
+    """The network input of one object: exactly ``n_points`` sampled points of the window.
+
+    Attributes:
+        points_cam_m: (n_points, 3) float32 camera-frame points, metres, not centred.
+        pixels_vu: (n_points, 2) int64 (row, column) of each point in the full image.
+        n_valid: number of distinct valid points in box and window that were sampled from;
+            when it is below ``n_points`` every one of them appears at least once.
+        centre_cam_m: (3,) float64 window centre estimate, camera frame, metres.
+        window_radius_m: radius of the spherical window, metres.
+    """
+
+    points_cam_m: np.ndarray
+    pixels_vu: np.ndarray
+    n_valid: int
+    centre_cam_m: np.ndarray
+    window_radius_m: float
+
+
+def window_radius_m(category: str, radius_scale: float) -> float:
+    """Radius of the 3D window for a category: ``radius_scale * |mean_size_m(category)|``, metres."""
+    return float(radius_scale * np.linalg.norm(mean_size_m(category)))
+
+
+def crop_object(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, float, float, float],
+                category: str, config: CropConfig, rng: np.random.Generator) -> ObjectPoints | SkipReason:
+    """The network input points of one object box: the one path for training and inference.
+
+    Args:
+        depth_m: (H, W) z-depth, metres; 0 or non-finite = no measurement.
+        K: (3, 3) intrinsics, pixels.
+        bbox_xyxy: the object's 2D box, pixels (a jittered ground-truth box or a detection).
+        category: the object's category (sets the window radius).
+        config: crop parameters.
+        rng: source of the sampling randomness; the result is a function of its state.
+    Returns:
+        :class:`ObjectPoints`, or the :class:`SkipReason` why the box gives no usable crop.
+    """
+    return object_points(depth_m, K, bbox_xyxy, config.n_points, rng,
+                         window_radius_m=window_radius_m(category, config.radius_scale),
+                         min_points=config.min_points, centre_fraction=config.centre_fraction)
+
+
+def object_points(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, float, float, float],
+                  n_points: int, rng: np.random.Generator, *, window_radius_m: float, min_points: int = 32,
+                  centre_fraction: float = 0.5) -> ObjectPoints | SkipReason:
+    """Back-project the box, keep its 3D window, and sample exactly ``n_points`` points.
+
+    Sampling is without replacement when the window holds at least ``n_points`` points; otherwise
+    every point is kept once and the remainder is drawn with replacement, then all are shuffled.
+
+    Args:
+        depth_m: (H, W) z-depth, metres.
+        K: (3, 3) intrinsics, pixels.
+        bbox_xyxy: 2D box, pixels.
+        n_points: number of points to return (>= 1).
+        rng: sampling randomness.
+        window_radius_m: radius of the spherical window around the centre estimate, metres.
+        min_points: fewest valid windowed points for a usable crop (>= 1).
+        centre_fraction: see :class:`CropConfig`.
+    Returns:
+        :class:`ObjectPoints`, or ``SkipReason.BOX_OUTSIDE_IMAGE`` / ``SkipReason.FEW_VALID_POINTS``.
+    """
+    if n_points < 1:
+        raise ValueError(f"n_points must be >= 1, got {n_points}")
+    if min_points < 1:
+        raise ValueError(f"min_points must be >= 1, got {min_points}")
+    window = windowed_points(depth_m, K, bbox_xyxy, window_radius_m=window_radius_m,
+                             centre_fraction=centre_fraction)
+    if isinstance(window, SkipReason):
+        return window
+    n_valid = len(window.points_cam_m)
+    if n_valid < min_points:
+        return SkipReason.FEW_VALID_POINTS
+    index = _sample_indices(n_valid, n_points, rng)
+    return ObjectPoints(points_cam_m=window.points_cam_m[index].astype(np.float32),
+                        pixels_vu=window.pixels_vu[index], n_valid=n_valid,
+                        centre_cam_m=window.centre_cam_m, window_radius_m=window.window_radius_m)
+
+
+def windowed_points(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, float, float, float], *,
+                    window_radius_m: float, centre_fraction: float = 0.5) -> WindowedPoints | SkipReason:
+    """All valid points of a box inside its 3D window (deterministic; no sampling).
+
+    Returns:
+        :class:`WindowedPoints` (possibly empty of points after the window), or
+        ``SkipReason.BOX_OUTSIDE_IMAGE`` when the box covers no pixel, or
+        ``SkipReason.FEW_VALID_POINTS`` when no pixel of the box has a depth.
+    """
+    depth = _checked_depth(depth_m)
+    box = _checked_bbox(bbox_xyxy)
+    if not window_radius_m > 0:
+        raise ValueError(f"window_radius_m must be > 0, got {window_radius_m}")
+    if not 0 < centre_fraction <= 1:
+        raise ValueError(f"centre_fraction must be in (0, 1], got {centre_fraction}")
+    slices = bbox_pixel_slices(box, *depth.shape)
+    if slices is None:
+        return SkipReason.BOX_OUTSIDE_IMAGE
+    rows, cols = slices
+    crop = depth[rows, cols]
+    valid = np.isfinite(crop) & (crop > 0)
+    if not valid.any():
+        return SkipReason.FEW_VALID_POINTS
+    v, u = np.nonzero(valid)
+    v += rows.start
+    u += cols.start
+    points = backproject_pixels(np.stack([u, v], axis=-1), crop[valid], K)
+    centre = _centre_estimate(points, u, v, box, centre_fraction)
+    inside = np.sum((points - centre) ** 2, axis=1) <= window_radius_m ** 2
+    return WindowedPoints(points_cam_m=points[inside], pixels_vu=np.stack([v, u], axis=-1)[inside],
+                          centre_cam_m=centre, window_radius_m=float(window_radius_m))
+
+
+def _centre_estimate(points: np.ndarray, u: np.ndarray, v: np.ndarray,
+                     box: tuple[float, float, float, float], centre_fraction: float) -> np.ndarray:
+    """Coordinate-wise median of the points in the central part of the box (all points if none)."""
+    x1, y1, x2, y2 = box
+    half_w = 0.5 * centre_fraction * (x2 - x1)
+    half_h = 0.5 * centre_fraction * (y2 - y1)
+    cx, cy = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+    # The same pixel-membership rule as bbox_pixel_slices, applied to the central box.
+    central = ((u >= cx - half_w - 0.5) & (u < cx + half_w - 0.5)
+               & (v >= cy - half_h - 0.5) & (v < cy + half_h - 0.5))
+    chosen = points[central] if central.any() else points
+    return np.median(chosen, axis=0)
+
+
+def _sample_indices(n_valid: int, n_points: int, rng: np.random.Generator) -> np.ndarray:
+    if n_valid >= n_points:
+        return rng.choice(n_valid, size=n_points, replace=False)
+    extra = rng.integers(0, n_valid, size=n_points - n_valid)
+    return rng.permutation(np.concatenate([np.arange(n_valid), extra]))
+
+
+def _checked_depth(depth_m: np.ndarray) -> np.ndarray:
+    depth = np.asarray(depth_m)
+    if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.floating):
+        raise ValueError(f"depth_m must be an (H, W) float array in metres, got {depth.dtype} {depth.shape}")
+    return depth
+
+
+def _checked_bbox(bbox_xyxy: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    box = np.asarray(bbox_xyxy, dtype=np.float64)
+    if box.shape != (4,) or not np.all(np.isfinite(box)) or box[2] <= box[0] or box[3] <= box[1]:
+        raise ValueError(f"bbox_xyxy must be 4 finite values (x1, y1, x2, y2) with x2 > x1 and y2 > y1, "
+                         f"got {bbox_xyxy!r}")
+    return float(box[0]), float(box[1]), float(box[2]), float(box[3])

@@ -1,0 +1,142 @@
+"""Procedural mugs: an open thin-walled body of revolution and a swept handle on its +X side.
+
+CONVENTIONS
+- Canonical mug frame (docs/conventions.md): body axis parallel to Y, opening toward +Y,
+  handle toward +X in the X-Y plane (z = 0), metres. Built with the body axis on Y and the
+  bottom at y = 0; shared/shapes/parts.py re-centres the whole (handle included), which
+  moves the body axis toward -X.
+- The handle is a separate closed tube whose two flat ends are sunk into the wall: every
+  point of an end cap lies between the inner and the outer wall, so neither the cap nor the
+  tube inside the wall can be seen, from outside or from inside the mug.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.shapes.parts import Part
+from shared.shapes.revolve import revolve_profile
+from shared.shapes.solids import min_curvature_radius_m, sweep_tube
+from shared.shapes.vessel import VesselParams, VesselProfile, vessel_profile
+
+SEGMENTS = 48
+HANDLE_SIDES = 12
+HANDLE_POINTS = 25
+#: Clearance (metres) between a sunk handle end and either face of the wall.
+_WALL_CLEARANCE_M = 3e-4
+
+
+@dataclass(frozen=True)
+class HandleParams:
+    """Shape of a mug handle, metres.
+
+    Attributes:
+        top_m / bottom_m: heights of the upper and lower attachment on the body.
+        reach_m: how far the handle's centreline stands out of the wall.
+        squareness: superellipse exponent of the centreline: 2 a round C, 3-4 a D, 5+ square.
+        skew: > 0 widens the upper half of the loop (an ear), < 0 the lower half.
+        half_width_m: half the tube's thickness in the handle plane.
+        half_depth_m: half the tube's width across the handle plane (along Z).
+        roundness: superellipse exponent of the tube's cross-section.
+    """
+
+    top_m: float
+    bottom_m: float
+    reach_m: float
+    squareness: float
+    skew: float
+    half_width_m: float
+    half_depth_m: float
+    roundness: float
+
+
+@dataclass(frozen=True)
+class MugParams:
+    """A mug: its body and its handle."""
+
+    body: VesselParams
+    handle: HandleParams
+
+
+def sample_mug_params(rng: np.random.Generator) -> MugParams:
+    """Draw a mug: 7-11.5 cm across, 6-13 cm tall, straight to tapered walls, C/D/square handles."""
+    rim_radius = rng.uniform(0.035, 0.0575)
+    height = float(np.clip(2.0 * rim_radius * rng.uniform(0.7, 1.35), 0.06, 0.13))
+    wall = rng.uniform(0.0035, 0.007)
+    body = VesselParams(
+        rim_radius_m=rim_radius,
+        wall_height_m=height,
+        base_fraction=rng.uniform(0.0, 0.4),
+        exponent=rng.uniform(3.5, 10.0),
+        flare=rng.uniform(-0.15, 0.2),
+        flare_power=1.0,
+        wall_m=wall,
+        bottom_m=wall * rng.uniform(1.2, 2.0),
+        rim="round" if rng.random() < 0.6 else "flat",
+    )
+    half_width = rng.uniform(0.004, 0.0065)
+    handle = HandleParams(
+        top_m=height * rng.uniform(0.72, 0.86),
+        bottom_m=height * rng.uniform(0.18, 0.4),
+        reach_m=rng.uniform(0.018, 0.035),
+        squareness=rng.uniform(2.0, 5.0),
+        skew=rng.uniform(-0.25, 0.3),
+        half_width_m=half_width,
+        half_depth_m=half_width * rng.uniform(1.0, 1.9),
+        roundness=rng.uniform(2.0, 3.5),
+    )
+    return MugParams(body, handle)
+
+
+def mug_parts(p: MugParams) -> tuple[list[Part], list[Part]]:
+    """The body part and the handle part of the mug (handle second, for ``handle_faces``)."""
+    profile = vessel_profile(p.body)
+    body = revolve_profile(profile.profile_ry, SEGMENTS)
+    return [body], [handle_part(p.handle, profile)]
+
+
+def handle_part(h: HandleParams, body: VesselProfile) -> Part:
+    """The handle tube, with both ends sunk into the wall of ``body`` on the +X side.
+
+    The loop leaves the wall at its outer surface; at each end a straight stub runs from
+    there along -X into the wall and ends in a flat cap at ``x_end``. The cap's corners at
+    z = +-half_depth must stay inside the outer facets and its centre outside the inner
+    wall; the cap is put as far out as the first allows, and the tube is made flatter
+    (smaller ``half_depth``) where a thin wall leaves no room otherwise.
+    """
+    half_width, half_depth = h.half_width_m, h.half_depth_m
+    windows = []
+    for y_attach in (h.top_m, h.bottom_m):
+        y = np.linspace(y_attach - half_width, y_attach + half_width, 9)
+        r_out = np.interp(y, body.outer_wall[:, 1], body.outer_wall[:, 0])
+        # Below the inner bottom there is no cavity, hence left=0.
+        r_in = np.interp(y, body.inner_wall[:, 1], body.inner_wall[:, 0], left=0.0)
+        # The body's facets lie inside its true circle by up to r (1 - cos(pi / segments)).
+        r_facet = r_out.min() * np.cos(np.pi / SEGMENTS) - _WALL_CLEARANCE_M
+        r_cavity = r_in.max() + _WALL_CLEARANCE_M
+        if r_facet <= r_cavity:
+            raise ValueError(f"mug wall too thin to hold a handle at y = {y_attach:.4f} m")
+        half_depth = min(half_depth, np.sqrt(r_facet**2 - r_cavity**2))
+        windows.append((r_facet, r_out.max()))
+    x_top, x_bottom = (np.sqrt(r_facet**2 - half_depth**2) for r_facet, _ in windows)
+    loop = _handle_loop(h, max(x_wall for _, x_wall in windows))
+    centerline = np.concatenate([[[x_top, h.top_m]], loop, [[x_bottom, h.bottom_m]]])
+    # Keep the tube from folding through itself on the inside of its tightest bend.
+    fold_limit = 0.8 * min_curvature_radius_m(centerline)
+    if half_width > fold_limit:
+        half_depth *= fold_limit / half_width
+        half_width = fold_limit
+    return sweep_tube(centerline, half_width, half_depth, HANDLE_SIDES, h.roundness)
+
+
+def _handle_loop(h: HandleParams, x_wall_m: float) -> np.ndarray:
+    """(HANDLE_POINTS, 2) loop from the upper to the lower attachment, bulging toward +X."""
+    theta = np.linspace(np.pi / 2, -np.pi / 2, HANDLE_POINTS)
+    e = 2.0 / h.squareness
+    cos_t, sin_t = np.cos(theta), np.sin(theta)
+    half_span = (h.top_m - h.bottom_m) / 2.0
+    x = x_wall_m + h.reach_m * np.abs(cos_t) ** e * (1.0 + h.skew * sin_t)
+    y = (h.top_m + h.bottom_m) / 2.0 + half_span * np.sign(sin_t) * np.abs(sin_t) ** e
+    return np.stack([x, y], axis=1)

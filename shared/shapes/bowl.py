@@ -36,7 +36,7 @@ def sample_bowl_params(rng: np.random.Generator) -> VesselParams:
         wall_m=wall,
         bottom_m=wall * rng.uniform(1.0, 1.6),
         rim="round" if rng.random() < 0.7 else "flat",
-        foot_height_m=rng.uniform(0.004, 0.012) if has_foot else 0.0,
+        foot_height_m=rim_radius * rng.uniform(0.05, 0.1) if has_foot else 0.0,
         foot_outer_radius_m=foot_outer,
         foot_width_m=min(rng.uniform(0.003, 0.008), 0.5 * foot_outer),
     )

@@ -1,0 +1,432 @@
+"""Procedural shapes, user meshes and the train/test instance split (shared/shapes)."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from shared.categories import CATEGORIES, mean_size_m
+from shared.shapes import (
+    ShapeSource,
+    UserMeshError,
+    instance_seed,
+    load_user_shapes,
+    make_procedural_shape,
+    seed_split,
+)
+from shared.shapes.bottle import bottle_profile, sample_bottle_params
+from shared.shapes.bowl import sample_bowl_params
+from shared.shapes.can import can_profile, sample_can_params
+from shared.shapes.mug import sample_mug_params
+from shared.shapes.vessel import vessel_profile
+
+SEEDS = range(24)
+
+#: Extents (x, y, z) of real objects of each category, metres: a wide band around what shops sell.
+REALISTIC_SIZE_M = {
+    "bottle": ((0.04, 0.12, 0.04), (0.13, 0.36, 0.13)),
+    "bowl": ((0.08, 0.025, 0.08), (0.27, 0.17, 0.27)),
+    "camera": ((0.07, 0.045, 0.035), (0.18, 0.16, 0.26)),
+    "can": ((0.045, 0.045, 0.045), (0.115, 0.22, 0.115)),
+    "laptop": ((0.25, 0.10, 0.15), (0.42, 0.36, 0.46)),
+    "mug": ((0.08, 0.055, 0.065), (0.19, 0.14, 0.125)),
+}
+
+
+@functools.cache
+def shape(category: str, seed: int):
+    return make_procedural_shape(category, seed)
+
+
+def shapes_of(category: str):
+    return [shape(category, s) for s in SEEDS]
+
+
+# --- every family: frame, box, validity -------------------------------------------------------
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_box_is_centred_and_size_is_the_tight_extent(category: str) -> None:
+    for s in shapes_of(category):
+        v = s.mesh.vertices
+        assert v.dtype == np.float64 and s.size_m.dtype == np.float64
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        np.testing.assert_allclose((lo + hi) / 2.0, 0.0, atol=1e-12, err_msg=s.mesh_id)
+        np.testing.assert_allclose(s.size_m, hi - lo, rtol=0, atol=1e-15, err_msg=s.mesh_id)
+        low, high = REALISTIC_SIZE_M[category]
+        assert np.all(s.size_m >= low) and np.all(s.size_m <= high), (s.mesh_id, s.size_m)
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_sizes_vary_around_the_category_mean(category: str) -> None:
+    sizes = np.array([s.size_m for s in shapes_of(category)])
+    mean = mean_size_m(category)
+    diag_ratio = np.linalg.norm(sizes.mean(axis=0)) / np.linalg.norm(mean)
+    assert 0.8 < diag_ratio < 1.25, diag_ratio
+    assert np.all(sizes.mean(axis=0) / mean > 1 / 1.6) and np.all(sizes.mean(axis=0) / mean < 1.6)
+    # Real variety: every extent spreads over at least a fifth of its mean.
+    assert np.all(np.ptp(sizes, axis=0) > 0.2 * sizes.mean(axis=0)), np.ptp(sizes, axis=0)
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_every_part_is_closed_and_wound_outward(category: str) -> None:
+    for s in shapes_of(category):
+        mesh = s.mesh
+        assert mesh.is_winding_consistent and mesh.is_watertight, s.mesh_id
+        for part in mesh.split(only_watertight=False):
+            assert part.is_watertight and part.is_winding_consistent, s.mesh_id
+            # Consistent winding plus positive signed volume: the normals point out of the part.
+            assert part.volume > 0.0, (s.mesh_id, part.volume)
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_faces_are_not_degenerate_and_counts_stay_moderate(category: str) -> None:
+    for s in shapes_of(category):
+        tri = s.mesh.triangles
+        edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
+        assert edges.min() > 1e-6, s.mesh_id
+        # Triangle height over the longest edge: no needle or collapsed triangles.
+        assert (2 * s.mesh.area_faces / edges.max(axis=1)).min() > 1e-7, s.mesh_id
+        assert len(s.mesh.faces) <= 5000, (s.mesh_id, len(s.mesh.faces))
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_generation_is_deterministic_and_seeds_differ(category: str) -> None:
+    a, b = make_procedural_shape(category, 7), make_procedural_shape(category, 7)
+    assert a.mesh.vertices.tobytes() == b.mesh.vertices.tobytes()
+    assert a.mesh.faces.tobytes() == b.mesh.faces.tobytes()
+    assert a.mesh_id == b.mesh_id == f"procedural/{category}/000007"
+    c = make_procedural_shape(category, 8)
+    assert not np.array_equal(a.size_m, c.size_m)
+
+
+def test_categories_draw_from_distinct_streams() -> None:
+    # Same seed, different family: the bowl's and the mug's rim radii must not coincide.
+    bowl, mug = sample_bowl_params(np.random.default_rng([1, 3])), sample_mug_params(np.random.default_rng([5, 3]))
+    assert bowl.rim_radius_m != mug.body.rim_radius_m
+    assert make_procedural_shape("bowl", 3).mesh_id != make_procedural_shape("mug", 3).mesh_id
+
+
+def test_bad_procedural_input_is_named() -> None:
+    with pytest.raises(ValueError, match="spoon"):
+        make_procedural_shape("spoon", 0)
+    with pytest.raises(ValueError, match="-1"):
+        make_procedural_shape("mug", -1)
+
+
+# --- revolution families ----------------------------------------------------------------------
+
+
+def _cross2(u: np.ndarray, w: np.ndarray) -> float:
+    return float(u[0] * w[1] - u[1] * w[0])
+
+
+def _segments_cross(profile: np.ndarray) -> bool:
+    """Whether any two non-adjacent segments of an open polyline cross (naive O(P^2) reference)."""
+    p, q = profile[:-1], profile[1:]
+    n = len(p)
+    for i in range(n):
+        for j in range(i + 2, n):
+            a, b, c, d = p[i], q[i], p[j], q[j]
+            if (_cross2(b - a, c - a) * _cross2(b - a, d - a) < 0
+                    and _cross2(d - c, a - c) * _cross2(d - c, b - c) < 0):
+                return True
+    return False
+
+
+@pytest.mark.parametrize("profile_of", [
+    lambda rng: bottle_profile(sample_bottle_params(rng)),
+    lambda rng: can_profile(sample_can_params(rng)),
+    lambda rng: vessel_profile(sample_bowl_params(rng)).profile_ry,
+    lambda rng: vessel_profile(sample_mug_params(rng).body).profile_ry,
+], ids=["bottle", "can", "bowl", "mug"])
+def test_revolution_profiles_never_cross_themselves(profile_of) -> None:
+    for k in range(30):
+        profile = profile_of(np.random.default_rng(1000 + k))
+        assert profile[0, 0] == 0.0 and profile[-1, 0] == 0.0
+        assert not _segments_cross(profile), k
+
+
+def _axis_poles(mesh: trimesh.Trimesh, axis_x: float) -> np.ndarray:
+    """Heights of the vertices that lie on a vertical axis at x = axis_x, z = 0."""
+    v = mesh.vertices
+    on_axis = np.hypot(v[:, 0] - axis_x, v[:, 2]) < 1e-9
+    return np.sort(v[on_axis, 1])
+
+
+@pytest.mark.parametrize("category", ["bottle", "bowl", "can"])
+def test_symmetric_families_are_round_about_y(category: str) -> None:
+    for s in shapes_of(category):
+        v = s.mesh.vertices
+        assert s.size_m[0] == pytest.approx(s.size_m[2], abs=1e-12)
+        # A quarter turn about Y maps the vertex set onto itself (a surface of revolution).
+        turned = np.column_stack([v[:, 2], v[:, 1], -v[:, 0]])
+        key = lambda a: np.unique(np.round(a, 9) + 0.0, axis=0)  # noqa: E731  (+0.0 folds -0 into 0)
+        np.testing.assert_array_equal(key(turned), key(v), err_msg=s.mesh_id)
+
+
+@pytest.mark.parametrize("category", ["bowl", "mug"])
+def test_open_vessels_have_a_deep_cavity_under_the_rim(category: str) -> None:
+    for s in shapes_of(category):
+        body = _body_vertices(s)
+        axis_x = (body[:, 0].min() + body[:, 0].max()) / 2.0
+        poles = _axis_poles(s.mesh, axis_x)
+        top = s.mesh.vertices[:, 1].max()
+        # Two poles: under the foot and the inner bottom; the inner bottom is far below the rim.
+        assert len(poles) == 2, s.mesh_id
+        assert top - poles[1] > 0.5 * s.size_m[1], s.mesh_id
+
+
+@pytest.mark.parametrize("category", ["bottle", "can"])
+def test_closed_vessels_are_closed_at_the_top(category: str) -> None:
+    for s in shapes_of(category):
+        poles = _axis_poles(s.mesh, 0.0)
+        top = s.mesh.vertices[:, 1].max()
+        assert len(poles) == 2 and top - poles[1] < 0.008, s.mesh_id
+
+
+# --- mug handle --------------------------------------------------------------------------------
+
+
+def _body_vertices(s) -> np.ndarray:
+    if s.handle_faces is None:
+        return s.mesh.vertices
+    return s.mesh.vertices[np.unique(s.mesh.faces[~s.handle_faces])]
+
+
+def _body_profile(s) -> tuple[float, np.ndarray]:
+    """The mug body's axis x and its revolution profile read back from the mesh (the theta = 0 column)."""
+    body = _body_vertices(s)
+    axis_x = (body[:, 0].min() + body[:, 0].max()) / 2.0
+    used = np.unique(s.mesh.faces[~s.handle_faces])
+    column = used[(np.abs(s.mesh.vertices[used, 2]) < 1e-12) & (s.mesh.vertices[used, 0] > axis_x + 1e-9)]
+    return axis_x, np.column_stack([s.mesh.vertices[column, 0] - axis_x, s.mesh.vertices[column, 1]])
+
+
+def test_mug_handle_faces_mark_a_handle_on_the_plus_x_side() -> None:
+    for s in shapes_of("mug"):
+        hf = s.handle_faces
+        assert hf is not None and hf.dtype == bool and hf.shape == (len(s.mesh.faces),)
+        assert 0 < hf.sum() < len(hf)
+        handle = s.mesh.vertices[np.unique(s.mesh.faces[hf])]
+        body = _body_vertices(s)
+        axis_x = (body[:, 0].min() + body[:, 0].max()) / 2.0
+        assert axis_x < 0.0, s.mesh_id  # the box includes the handle, so the body sits toward -X
+        assert handle[:, 0].max() == s.mesh.vertices[:, 0].max()
+        assert handle[:, 0].max() > body[:, 0].max() + 0.015
+        assert handle[:, 0].min() > axis_x + 0.5 * (body[:, 0].max() - axis_x)
+        # The handle lies in the X-Y plane: symmetric about z = 0.
+        assert handle[:, 2].max() == pytest.approx(-handle[:, 2].min(), abs=1e-12)
+        assert handle[:, 1].min() > body[:, 1].min() and handle[:, 1].max() < body[:, 1].max()
+
+
+def test_mug_handle_never_pokes_into_the_cavity() -> None:
+    for s in shapes_of("mug"):
+        axis_x, profile = _body_profile(s)
+        rim = int(np.argmax(profile[:, 1]))
+        inner = profile[rim:][::-1]  # inner wall, bottom to top
+        handle = s.mesh.vertices[np.unique(s.mesh.faces[s.handle_faces])]
+        rho = np.hypot(handle[:, 0] - axis_x, handle[:, 2])
+        in_height = (handle[:, 1] > inner[0, 1]) & (handle[:, 1] < inner[-1, 1])
+        r_in = np.interp(handle[:, 1], inner[:, 1], inner[:, 0])
+        assert np.all(rho[in_height] > r_in[in_height]), s.mesh_id
+        # Both ends are sunk into the wall: some handle vertices lie inside the outer wall.
+        outer = profile[: rim + 1]
+        r_out = np.interp(handle[:, 1], outer[:, 1], outer[:, 0])
+        assert np.sum(rho < r_out) >= 2 * 12, s.mesh_id
+
+
+def test_other_categories_have_no_handle_faces() -> None:
+    for category in ("bottle", "bowl", "camera", "can", "laptop"):
+        assert shape(category, 0).handle_faces is None
+
+
+# --- laptop ------------------------------------------------------------------------------------
+
+
+def test_laptop_base_at_the_bottom_hinge_at_the_back_and_lid_opened() -> None:
+    angles = []
+    for s in shapes_of("laptop"):
+        v = s.mesh.vertices
+        bottom = v[v[:, 1] < v[:, 1].min() + 1e-9]
+        # The base's underside spans the whole width and most of the depth at the very bottom.
+        assert np.ptp(bottom[:, 0]) > 0.98 * s.size_m[0] and np.ptp(bottom[:, 2]) > 0.4 * s.size_m[2]
+        base_centre_z = (bottom[:, 2].min() + bottom[:, 2].max()) / 2.0
+        lid = v[v[:, 1] > v[:, 1].min() + 0.05]
+        assert lid[:, 2].max() < base_centre_z, s.mesh_id  # the lid rises from the back (-Z) half
+        front = v[v[:, 2] > v[:, 2].max() - 0.003]
+        assert front[:, 1].max() < v[:, 1].min() + 0.03, s.mesh_id  # the +Z extreme is the base's front edge
+        # Opening angle from the lid's principal direction in the (z, y) plane.
+        zy = lid[:, [2, 1]] - lid[:, [2, 1]].mean(axis=0)
+        direction = np.linalg.svd(zy, full_matrices=False)[2][0]
+        direction *= np.sign(direction[1])
+        angles.append(np.degrees(np.arctan2(direction[1], direction[0])))
+    angles = np.array(angles)
+    assert np.all((angles > 68.0) & (angles < 132.0)), angles
+    assert np.ptp(angles) > 30.0, angles
+
+
+# --- camera ------------------------------------------------------------------------------------
+
+
+def test_camera_lens_points_to_plus_z() -> None:
+    for s in shapes_of("camera"):
+        v = s.mesh.vertices
+        front = v[v[:, 2] > v[:, 2].max() - 1e-9]
+        centre = front.mean(axis=0)
+        radius = np.hypot(front[:, 0] - centre[0], front[:, 1] - centre[1])
+        # The most +Z vertices are one ring of a round barrel, facing +Z.
+        assert len(front) >= 24, s.mesh_id
+        assert np.ptp(radius) < 1e-9 and 0.012 < radius.mean() < 0.05, s.mesh_id
+        assert v[:, 1].min() < centre[1] - radius.mean() and centre[1] + radius.mean() < v[:, 1].max()
+        # The body is behind the lens: most of the mesh's depth lies behind the front ring.
+        assert np.mean(v[:, 2] < centre[2] - 0.01) > 0.3
+
+
+def test_camera_family_has_varied_bodies() -> None:
+    sizes = np.array([s.size_m for s in shapes_of("camera")])
+    # Compacts (thin, short lens) and DSLRs (deep, long lens) both appear.
+    assert sizes[:, 2].min() < 0.09 and sizes[:, 2].max() > 0.14, sizes[:, 2]
+
+
+# --- split rule and shape source --------------------------------------------------------------
+
+
+def test_train_and_test_seeds_never_overlap() -> None:
+    train = {instance_seed("train", i) for i in range(20000)}
+    test = {instance_seed("test", i) for i in range(20000)}
+    assert len(train) == len(test) == 20000 and not train & test
+    assert all(seed_split(s) == "train" for s in train) and all(seed_split(s) == "test" for s in test)
+
+
+@pytest.mark.parametrize("split, index", [("val", 0), ("train", -1), ("test", 1.5), ("train", True)])
+def test_instance_seed_rejects_bad_input(split, index) -> None:
+    with pytest.raises(ValueError):
+        instance_seed(split, index)
+
+
+def test_shape_source_draws_only_from_its_split_and_caches() -> None:
+    rng = np.random.default_rng(0)
+    for split in ("train", "test"):
+        source = ShapeSource(["mug", "can"], split, instances_per_category=5)
+        picked = [source.pick(c, rng) for c in ("mug", "can") * 10]
+        seeds = {int(s.mesh_id.rsplit("/", 1)[1]) for s in picked}
+        assert {seed_split(seed) for seed in seeds} == {split}
+        assert seeds <= {instance_seed(split, i) for i in range(5)}
+        again = source.pick("mug", np.random.default_rng(1))
+        assert source.pick("mug", np.random.default_rng(1)) is again
+    with pytest.raises(ValueError, match="laptop"):
+        ShapeSource(["mug"]).pick("laptop", rng)
+
+
+def test_shape_source_with_user_meshes(tmp_path: Path) -> None:
+    (tmp_path / "can").mkdir()
+    for name in ("a", "b"):
+        trimesh.creation.box((66.0, 120.0, 66.0)).export(tmp_path / "can" / f"{name}.stl")
+    source = ShapeSource(["can"], "test", user_dir=tmp_path, units="mm")
+    ids = {source.pick("can", np.random.default_rng(k)).mesh_id for k in range(20)}
+    assert ids == {"user/can/a", "user/can/b"}
+
+
+# --- user meshes -------------------------------------------------------------------------------
+
+
+def _mug_like_mm() -> trimesh.Trimesh:
+    """A 90 mm mug-sized box, off-centre, in millimetres."""
+    return trimesh.creation.box((120.0, 90.0, 90.0)).apply_translation((40.0, 45.0, -7.0))
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".ply", ".stl", ".glb"])
+@pytest.mark.parametrize("units", ["mm", "auto"])
+def test_user_mesh_in_mm_is_loaded_in_metres_and_centred(tmp_path: Path, suffix: str, units: str) -> None:
+    (tmp_path / "mug").mkdir()
+    _mug_like_mm().export(tmp_path / "mug" / f"my_mug{suffix}")
+    shapes = load_user_shapes(tmp_path, units, ["mug"])
+    (s,) = shapes["mug"]
+    assert s.mesh_id == "user/mug/my_mug" and s.category == "mug"
+    np.testing.assert_allclose(s.size_m, [0.12, 0.09, 0.09], atol=1e-9)
+    np.testing.assert_allclose(s.mesh.bounds.mean(axis=0), 0.0, atol=1e-12)
+    assert s.mesh.volume > 0.0
+
+
+def test_user_units_scale_and_auto_picks_metres(tmp_path: Path) -> None:
+    (tmp_path / "bowl").mkdir()
+    trimesh.creation.box((16.0, 8.0, 16.0)).export(tmp_path / "bowl" / "cm_bowl.obj")
+    (cm,) = load_user_shapes(tmp_path, "cm", ["bowl"])["bowl"]
+    np.testing.assert_allclose(cm.size_m, [0.16, 0.08, 0.16], atol=1e-9)
+    (auto,) = load_user_shapes(tmp_path, "auto", ["bowl"])["bowl"]
+    np.testing.assert_allclose(auto.size_m, cm.size_m, atol=1e-9)
+    (tmp_path / "bowl" / "cm_bowl.obj").unlink()
+    trimesh.creation.box((0.16, 0.08, 0.16)).export(tmp_path / "bowl" / "m_bowl.ply")
+    (m,) = load_user_shapes(tmp_path, "auto", ["bowl"])["bowl"]
+    np.testing.assert_allclose(m.size_m, [0.16, 0.08, 0.16], atol=1e-9)
+
+
+def test_user_scene_is_concatenated_and_inside_out_mesh_is_flipped(tmp_path: Path) -> None:
+    (tmp_path / "camera").mkdir()
+    body = trimesh.creation.box((100.0, 70.0, 50.0))
+    lens = trimesh.creation.cylinder(radius=25.0, height=60.0).apply_translation((0.0, 0.0, 50.0))
+    trimesh.Scene([body, lens]).export(tmp_path / "camera" / "cam.glb")
+    inside_out = trimesh.creation.box((100.0, 70.0, 90.0))
+    inside_out.invert()
+    inside_out.export(tmp_path / "camera" / "flipped.stl")
+    shapes = load_user_shapes(tmp_path, "mm", ["camera"])["camera"]
+    cam, flipped = shapes
+    assert cam.mesh_id == "user/camera/cam"
+    assert len(cam.mesh.faces) == len(body.faces) + len(lens.faces)
+    np.testing.assert_allclose(cam.size_m, [0.1, 0.07, 0.105], atol=1e-9)
+    assert flipped.mesh.volume > 0.0
+
+
+def test_user_folders_of_unrequested_categories_are_skipped(tmp_path: Path) -> None:
+    for category in ("mug", "bottle"):
+        (tmp_path / category).mkdir()
+        _mug_like_mm().export(tmp_path / category / "x.obj")
+    assert set(load_user_shapes(tmp_path, "mm", ["mug"])) == {"mug"}
+
+
+def _expect_error(directory: Path, named: Path | str, units: str = "mm", categories=("mug",)) -> None:
+    with pytest.raises(UserMeshError) as err:
+        load_user_shapes(directory, units, categories)
+    assert str(named) in str(err.value), err.value
+
+
+def test_user_mesh_errors_name_the_input(tmp_path: Path) -> None:
+    _expect_error(tmp_path / "nowhere", tmp_path / "nowhere")
+    _expect_error(tmp_path, tmp_path / "mug")  # requested category without a folder
+
+    (tmp_path / "mug").mkdir()
+    _expect_error(tmp_path, tmp_path / "mug")  # empty folder
+    (tmp_path / "mugs").mkdir()
+    _expect_error(tmp_path, tmp_path / "mugs")  # unknown category folder
+    (tmp_path / "mugs").rmdir()
+
+    notes = tmp_path / "mug" / "notes.txt"
+    notes.write_text("not a mesh")
+    _expect_error(tmp_path, notes)
+    notes.unlink()
+
+    broken = tmp_path / "mug" / "broken.ply"
+    broken.write_text("this is not a ply file")
+    _expect_error(tmp_path, broken)
+    broken.unlink()
+
+    empty = tmp_path / "mug" / "empty.obj"
+    empty.write_text("# an obj file with no faces\nv 0 0 0\n")
+    _expect_error(tmp_path, empty)
+    empty.unlink()
+
+    _mug_like_mm().export(tmp_path / "mug" / "a.obj")
+    _mug_like_mm().export(tmp_path / "mug" / "a.stl")
+    _expect_error(tmp_path, tmp_path / "mug" / "a.stl")
+    (tmp_path / "mug" / "a.stl").unlink()
+
+    huge = tmp_path / "mug" / "a.obj"
+    trimesh.creation.box((5e5, 5e5, 5e5)).export(huge)
+    _expect_error(tmp_path, huge, units="auto")
+    _expect_error(tmp_path, "furlong", units="furlong")
+    _expect_error(tmp_path, "spoon", categories=("spoon",))

@@ -37,6 +37,11 @@ POSE_POINTS: dict[str, tuple[float, float]] = {
 }
 
 
+def _fmean(values: list[float]) -> float:
+    """Mean with an exactly rounded sum, so that it does not depend on the order of the values."""
+    return math.fsum(values) / len(values)
+
+
 def _json_float(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
@@ -82,10 +87,10 @@ def _category_block(records: list[ObjectErrors]) -> dict:
         return _json_float(float(fn([getattr(r, name) for r in done]))) if done else None
 
     errors = {
-        "rot_err_deg_mean": stat(np.mean, "rot_err_deg"), "rot_err_deg_median": stat(np.median, "rot_err_deg"),
-        "trans_err_cm_mean": stat(np.mean, "trans_err_cm"), "trans_err_cm_median": stat(np.median, "trans_err_cm"),
-        "size_err_cm_mean": stat(np.mean, "size_err_cm"), "size_rel_err_mean": stat(np.mean, "size_rel_err"),
-        "iou_3d_mean": stat(np.mean, "iou_3d"), "iou_3d_legacy_mean": stat(np.mean, "iou_3d_legacy"),
+        "rot_err_deg_mean": stat(_fmean, "rot_err_deg"), "rot_err_deg_median": stat(np.median, "rot_err_deg"),
+        "trans_err_cm_mean": stat(_fmean, "trans_err_cm"), "trans_err_cm_median": stat(np.median, "trans_err_cm"),
+        "size_err_cm_mean": stat(_fmean, "size_err_cm"), "size_rel_err_mean": stat(_fmean, "size_rel_err"),
+        "iou_3d_mean": stat(_fmean, "iou_3d"), "iou_3d_legacy_mean": stat(_fmean, "iou_3d_legacy"),
     }
     return {
         "n_objects": len(records), "n_missing": int(np.sum(~predicted)),
@@ -103,7 +108,7 @@ def _mean_of(values: list) -> object:
     if isinstance(first, list):
         return [_mean_of([v[i] for v in values]) for i in range(len(first))]
     present = [v for v in values if v is not None]
-    return float(np.mean(present)) if present else None
+    return _fmean(present) if present else None
 
 
 def _mean_block(blocks: list[dict]) -> dict:

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from services.errors import fail, settings_or_exit
+from services.infer import cli as infer_cli
 from services.render import cli as render_cli
 from shared.transport.options import ZenohConnectOpt, ZenohListenOpt, zenoh_overrides
 from shared.transport.settings import ZenohSettings
@@ -21,6 +22,9 @@ app.add_typer(bench_app, name="bench")
 app.command("render")(render_cli.render)
 app.command("dataset")(render_cli.dataset)
 bench_app.command("render")(render_cli.bench_render)
+app.command("serve")(infer_cli.serve)
+app.command("watch")(infer_cli.watch)
+bench_app.command("serve")(infer_cli.bench_serve)
 
 JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the figures to PATH as flat JSON")]
 
@@ -35,12 +39,6 @@ def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="debug l
 def train() -> None:
     """Train FS-Net on frames from zenoh and/or a BOP dataset."""
     raise fail("fsnet train is not built yet (issue #4)", code=3)
-
-
-@app.command()
-def serve() -> None:
-    """Serve POST /estimate over HTTP and stream poses over zenoh."""
-    raise fail("fsnet serve is not built yet (issue #5)", code=3)
 
 
 @app.command("eval")

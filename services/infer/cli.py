@@ -1,0 +1,127 @@
+"""``fsnet serve``, ``fsnet watch`` and ``fsnet bench serve``."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from services.errors import fail, settings_or_exit
+from shared.transport.options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
+
+# The heavy imports (torch, FastAPI, zenoh) happen inside the commands, so `fsnet --help` stays fast.
+
+
+def _opt(help_text: str, *names: str) -> typer.models.OptionInfo:
+    return typer.Option(*names, help=help_text, show_default=False)
+
+
+def serve(
+    checkpoint: Annotated[Path | None, _opt("checkpoint dir, its model.safetensors, or a run folder "
+                                            "[FSNET_CHECKPOINT; default models/default, else the newest "
+                                            "checkpoint under runs]")] = None,
+    host: Annotated[str | None, _opt("address to bind [FSNET_HOST; default 127.0.0.1]")] = None,
+    port: Annotated[int | None, _opt("HTTP port [FSNET_PORT; default 8000]")] = None,
+    subscribe: Annotated[str | None, _opt("estimate every frame on this key, e.g. 'fsnet/frames/**' "
+                                          "[FSNET_SUBSCRIBE]")] = None,
+    zenoh_mode: ZenohModeOpt = None,
+    zenoh_connect: ZenohConnectOpt = None,
+    zenoh_listen: ZenohListenOpt = None,
+    max_batch: Annotated[int | None, _opt("most objects per network batch [FSNET_MAX_BATCH; 32]")] = None,
+    max_wait_ms: Annotated[float | None, _opt("longest a batch waits to fill [FSNET_MAX_WAIT_MS; 2]")] = None,
+    max_queue: Annotated[int | None, _opt("requests queued before 503 [FSNET_MAX_QUEUE; 64]")] = None,
+    deadline_ms: Annotated[float | None, _opt("per-request deadline, 504 after [FSNET_DEADLINE_MS; 5000]")] = None,
+    max_body_mb: Annotated[float | None, _opt("largest body, 413 above [FSNET_MAX_BODY_MB; 32]")] = None,
+    model_name: Annotated[str | None, _opt("follow announcements of this model name, * for any "
+                                           "[FSNET_MODEL_NAME; *]")] = None,
+    watch: Annotated[bool | None, typer.Option("--watch/--no-watch", show_default=False,
+                                               help="reload when the checkpoint changes [FSNET_WATCH; on]")] = None,
+    torch_threads: Annotated[int | None, _opt("torch intra-op threads [FSNET_TORCH_THREADS]")] = None,
+) -> None:
+    """Serve POST /estimate over HTTP and stream poses over zenoh. FSNET_API_KEY requires a bearer key."""
+    import uvicorn
+
+    from services.infer.app import create_app
+    from services.infer.service import InferenceService
+    from services.infer.settings import InferSettings
+
+    settings = settings_or_exit(
+        InferSettings, checkpoint=checkpoint, host=host, port=port, subscribe=subscribe, max_batch=max_batch,
+        max_wait_ms=max_wait_ms, max_queue=max_queue, deadline_ms=deadline_ms, max_body_mb=max_body_mb,
+        model_name=model_name, watch=watch, torch_threads=torch_threads,
+        **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
+    service = InferenceService(settings)
+    try:
+        service.start()
+    except RuntimeError as e:
+        raise fail(str(e)) from None
+    try:
+        uvicorn.run(create_app(service), host=settings.host, port=settings.port, log_level="info",
+                    access_log=False)
+    finally:
+        service.close()
+
+
+def watch(
+    keyexpr: Annotated[str, typer.Argument(help="poses to show")] = "fsnet/poses/**",
+    zenoh_mode: ZenohModeOpt = None,
+    zenoh_connect: ZenohConnectOpt = None,
+    zenoh_listen: ZenohListenOpt = None,
+    duration: Annotated[float | None, _opt("stop after this many seconds (default: until Ctrl-C)")] = None,
+) -> None:
+    """Print a live table of the poses streamed on fsnet/poses/**."""
+    from rich.console import Console
+    from rich.live import Live
+
+    from shared.inference import PoseTable
+    from shared.messages import decode_pose_estimate
+    from shared.transport import DecodingSubscriber, ZenohSettings, open_session
+
+    settings = settings_or_exit(ZenohSettings, **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
+    table = PoseTable()
+    end = time.monotonic() + duration if duration is not None else float("inf")
+    try:
+        with (open_session(settings) as session,
+              DecodingSubscriber(session, keyexpr, decode_pose_estimate, table.update),
+              Live(table.render(), console=Console(), refresh_per_second=4) as live):
+            while time.monotonic() < end:
+                time.sleep(0.25)
+                live.update(table.render())
+    except KeyboardInterrupt:
+        pass
+    except RuntimeError as e:
+        raise fail(str(e)) from None
+
+
+def bench_serve(
+    checkpoint: Annotated[Path | None, _opt("model to serve (default: as fsnet serve)")] = None,
+    url: Annotated[str | None, _opt("measure this running server instead of starting one")] = None,
+    requests: Annotated[int, typer.Option(min=10, help="requests per sequential phase")] = 200,
+    clients: Annotated[int, typer.Option(min=1, help="concurrent clients")] = 8,
+    json_path: Annotated[Path | None, typer.Option("--json", help="also write the figures to PATH as flat JSON")]
+    = None,
+) -> None:
+    """Latency of 1- and 5-object requests one at a time, and throughput with concurrent clients."""
+    from shared.bench.report import write_json
+    from shared.bench.serve import run_serve_bench
+
+    command = None
+    if url is None:
+        command = [sys.executable, "-m", "services", "serve", "--no-watch"]
+        command += ["--checkpoint", str(checkpoint)] if checkpoint is not None else []
+    try:
+        f = run_serve_bench(server_command=command, url=url, requests=requests, clients=clients)
+    except RuntimeError as e:
+        raise fail(str(e)) from None
+    typer.echo(f"model {f['model_version']}")
+    for n in (1, 5):
+        typer.echo(f"{n} object(s), one at a time: p50 {f[f'p50_ms_{n}obj']:.1f} ms  p95 {f[f'p95_ms_{n}obj']:.1f} ms"
+                   f"  p99 {f[f'p99_ms_{n}obj']:.1f} ms")
+    typer.echo(f"sequential {f['sequential_rps']:.1f} req/s; {clients} clients {f['concurrent_rps']:.1f} req/s "
+               f"(x{f['concurrent_speedup']:.2f}, p50 {f['concurrent_p50_ms']:.1f} ms, "
+               f"p99 {f['concurrent_p99_ms']:.1f} ms, mean batch {f['concurrent_mean_batch']:.1f} objects, "
+               f"{f['concurrent_errors']} errors)")
+    write_json(json_path, f)

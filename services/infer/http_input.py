@@ -1,0 +1,57 @@
+"""Reading ``POST /estimate`` bodies: JSON or multipart, into the decoded form of shared/inference."""
+
+from __future__ import annotations
+
+import asyncio
+
+from fastapi import Request
+from starlette.datastructures import UploadFile
+
+from shared.inference import (
+    DecodedFrame,
+    InvalidInput,
+    UnsupportedMediaType,
+    decode_multipart,
+    decode_request,
+    parse_estimate_meta,
+    parse_estimate_request,
+)
+
+JSON = "application/json"
+MULTIPART = "multipart/form-data"
+_PARTS = frozenset({"meta", "depth", "rgb"})
+_META_LIMIT = 1024 * 1024
+
+
+async def read_estimate_input(request: Request) -> DecodedFrame:
+    """Parse and decode the request body off the event loop; errors are problems (400/413/415/422)."""
+    media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if media_type == JSON:
+        body = await request.body()
+        return await asyncio.to_thread(lambda: decode_request(parse_estimate_request(body)))
+    if media_type == MULTIPART:
+        return await _read_multipart(request)
+    raise UnsupportedMediaType(f"content type {media_type or '(none)'!r} is not {JSON!r} or {MULTIPART!r}")
+
+
+async def _part_bytes(value: UploadFile | str | None) -> bytes | None:
+    if value is None:
+        return None
+    if isinstance(value, UploadFile):
+        return await value.read()
+    return value.encode()
+
+
+async def _read_multipart(request: Request) -> DecodedFrame:
+    async with request.form(max_files=len(_PARTS), max_fields=len(_PARTS), max_part_size=_META_LIMIT) as form:
+        unknown = set(form.keys()) - _PARTS
+        if unknown:
+            raise InvalidInput(f"unknown multipart parts {sorted(unknown)}; expected meta, depth and optional rgb")
+        depth_part, rgb_part = form.get("depth"), form.get("rgb")
+        if not isinstance(depth_part, UploadFile) or not isinstance(rgb_part, UploadFile | None):
+            raise InvalidInput("depth (and rgb, if given) must be file parts with the raw image bytes")
+        meta = await _part_bytes(form.get("meta"))
+        if meta is None:
+            raise InvalidInput("the multipart request needs a meta part (the request JSON without images)")
+        depth, rgb = await _part_bytes(depth_part), await _part_bytes(rgb_part)
+    return await asyncio.to_thread(lambda: decode_multipart(parse_estimate_meta(meta), depth, rgb))

@@ -1,0 +1,99 @@
+"""HTTP routes: thin, each one calls the service's shared parts."""
+
+from __future__ import annotations
+
+import secrets
+import time
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Request, Response
+from fastapi.responses import JSONResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from services.infer.http_input import JSON, MULTIPART, read_estimate_input
+from services.infer.problems import Unauthorized, problem_responses
+from services.infer.schemas import LiveResponse, LoadStatus, ModelMetadata, ReadyResponse, TensorSpec
+from services.infer.service import InferenceService
+from shared.inference import NotReady
+from shared.messages import PoseEstimate
+
+
+def get_service(request: Request) -> InferenceService:
+    return request.app.state.service
+
+
+ServiceDep = Annotated[InferenceService, Depends(get_service)]
+BearerDep = Annotated[HTTPAuthorizationCredentials | None, Depends(HTTPBearer(auto_error=False))]
+
+
+def require_api_key(service: ServiceDep, credentials: BearerDep) -> None:
+    key = service.settings.api_key
+    if key is None:
+        return
+    given = credentials.credentials.encode() if credentials is not None else b""
+    if not secrets.compare_digest(given, key.get_secret_value().encode()):
+        raise Unauthorized("POST /estimate needs 'Authorization: Bearer <FSNET_API_KEY>'")
+
+
+router = APIRouter()
+
+ESTIMATE_BODY = {"requestBody": {"required": True, "content": {
+    JSON: {"schema": {"$ref": "#/components/schemas/EstimateRequest"}},
+    MULTIPART: {"schema": {"$ref": "#/components/schemas/EstimateMultipart"},
+                "encoding": {"meta": {"contentType": JSON}, "depth": {"contentType": "image/png"}}},
+}}}
+
+
+@router.post("/estimate", response_model=PoseEstimate, dependencies=[Depends(require_api_key)],
+             responses=problem_responses(400, 401, 413, 415, 422, 503, 504), openapi_extra=ESTIMATE_BODY)
+async def estimate(request: Request, service: ServiceDep) -> Response:
+    """Estimate the 6D pose and size of every detection in an RGB-D frame (JSON or multipart)."""
+    started = time.monotonic()
+    frame = await read_estimate_input(request)
+    _, payload = await service.estimator.estimate_async(frame, started)
+    return Response(payload, media_type=JSON)
+
+
+@router.get("/v2/health/live", response_model=LiveResponse)
+def live() -> LiveResponse:
+    """The process is up and answering."""
+    return LiveResponse(live=True)
+
+
+@router.get("/v2/health/ready", response_model=ReadyResponse, responses={503: {"model": ReadyResponse}})
+def ready(service: ServiceDep) -> JSONResponse:
+    """Ready once a model is loaded and warmed up; 503 until then."""
+    model = service.registry.current
+    if model is None:
+        body = ReadyResponse(ready=False, detail="no model is loaded yet")
+        return JSONResponse(body.model_dump(), status_code=503,
+                            headers={"Retry-After": str(NotReady.retry_after_s)})
+    return JSONResponse(ReadyResponse(ready=True, model_version=model.info.version).model_dump())
+
+
+@router.get("/v2/models/fsnet", response_model=ModelMetadata)
+def model_metadata(service: ServiceDep) -> ModelMetadata:
+    """The served model: version, preset, categories, rotation representation, last load attempt."""
+    registry = service.registry
+    event = registry.last_event
+    last = LoadStatus(**vars(event)) if event is not None else None
+    model = registry.current
+    if model is None:
+        return ModelMetadata(ready=False, loading=registry.loading, versions=[], last_load=last)
+    info = model.info
+    return ModelMetadata(
+        ready=True, loading=registry.loading, versions=[info.version], version=info.version, preset=info.preset,
+        representation=info.representation, categories=list(info.categories), n_points=info.n_points,
+        sha256=info.sha256, origin=info.origin, last_load=last,
+        inputs=[TensorSpec(name="points_cam_m", datatype="FP32", shape=[-1, info.n_points, 3]),
+                TensorSpec(name="category", datatype="INT64", shape=[-1])],
+        outputs=[TensorSpec(name="rotation", datatype="FP32", shape=[-1, 3, 3]),
+                 TensorSpec(name="translation_m", datatype="FP32", shape=[-1, 3]),
+                 TensorSpec(name="size_m", datatype="FP32", shape=[-1, 3])])
+
+
+@router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})
+def metrics(service: ServiceDep) -> Response:
+    """Prometheus metrics."""
+    body, content_type = service.metrics.exposition()
+    return Response(body, media_type=content_type)

@@ -1,0 +1,82 @@
+"""The inference service's parts, wired from settings: one zenoh session, one model registry,
+one inference worker, and the HTTP-independent ways in and out (shared/inference)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import torch
+import zenoh
+
+from services.infer.settings import InferSettings
+from shared.inference import (
+    AnnouncementReloader,
+    CheckpointWatcher,
+    CropFn,
+    EstimateQueryable,
+    Estimator,
+    FrameStream,
+    InferenceMetrics,
+    MicroBatcher,
+    ModelFactory,
+    ModelRegistry,
+    PosePublisher,
+    default_checkpoint,
+    fsnet_factory,
+    resolve_checkpoint,
+)
+from shared.inference.crop import training_crop
+from shared.transport import open_session
+
+log = logging.getLogger(__name__)
+
+
+class InferenceService:
+    """Build with settings (and, in tests, another model factory or crop); :meth:`start` opens
+    everything, :meth:`close` closes it in reverse order."""
+
+    def __init__(self, settings: InferSettings, factory: ModelFactory = fsnet_factory, crop: CropFn | None = None):
+        self.settings = settings
+        self.metrics = InferenceMetrics()
+        self._factory = factory
+        self._crop = crop
+        self._parts: list = []
+
+    def checkpoint_path(self) -> Path | None:
+        s = self.settings
+        if s.checkpoint is not None:
+            return resolve_checkpoint(s.checkpoint)
+        return default_checkpoint(s.models_dir, s.runs_dir)
+
+    def start(self) -> None:
+        s = self.settings
+        crop = self._crop or training_crop()
+        if s.torch_threads:
+            torch.set_num_threads(s.torch_threads)
+        self.session: zenoh.Session = open_session(s)
+        self.registry = ModelRegistry(self.metrics, warm_batch_sizes=(1, s.max_batch))
+        self.batcher = MicroBatcher(self.registry, self.metrics, s.max_batch, s.max_wait_ms / 1e3, s.max_queue)
+        self.publisher = PosePublisher(self.session, self.metrics)
+        self.estimator = Estimator(self.registry, self.batcher, crop, self.metrics, s.deadline_ms / 1e3,
+                                   publish=self.publisher.publish, seed=s.seed)
+        self.queryable = EstimateQueryable(self.session, self.estimator)
+        self.reloader = AnnouncementReloader(self.session, s.announcements_key, self.registry, self._factory)
+        self.watcher = CheckpointWatcher(self.checkpoint_path, self.registry, self._factory, s.watch_interval_s,
+                                         watch=s.watch)
+        self.stream = FrameStream(self.session, s.subscribe, self.estimator, self.metrics,
+                                  s.stream_buffer) if s.subscribe else None
+        subscribers = [self.reloader.subscriber] + ([self.stream.subscriber] if self.stream else [])
+        self.metrics.watch_rejected(lambda: sum(sub.stats.rejected_total for sub in subscribers))
+        # Closed in reverse: inputs first, then the worker (drained), the publisher, the registry.
+        self._parts = [p for p in (self.registry, self.publisher, self.batcher, self.queryable, self.reloader,
+                                   self.watcher, self.stream) if p is not None]
+        if self.checkpoint_path() is None:
+            log.warning("no model found (--checkpoint, %s, %s/*/checkpoints): not ready until one appears "
+                        "or is announced", s.models_dir, s.runs_dir)
+
+    def close(self) -> None:
+        for part in reversed(self._parts):
+            part.close()
+        self._parts = []
+        self.session.close()

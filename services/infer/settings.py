@@ -1,0 +1,61 @@
+"""Settings of ``fsnet serve``: ``FSNET_*`` environment variables, overridden by the CLI flags."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, SecretStr, field_validator
+
+from shared.messages.keys import MODELS_ALL, check_key_chunk, models_key
+from shared.transport import ZenohSettings
+
+
+class InferSettings(ZenohSettings):
+    checkpoint: Path | None = Field(default=None, description=(
+        "checkpoint directory, its model.safetensors, or a run folder (its newest checkpoint); "
+        "default: models/default, else the newest checkpoint under runs/"))
+    models_dir: Path = Field(default=Path("models/default"), description="the project's default model")
+    runs_dir: Path = Field(default=Path("runs"), description="where to look for the newest checkpoint")
+    host: str = Field(default="127.0.0.1", min_length=1, description="address to bind (0.0.0.0 to expose)")
+    port: int = Field(default=8000, ge=1, le=65535)
+    api_key: SecretStr | None = Field(default=None, description="if set, POST /estimate needs 'Authorization: "
+                                      "Bearer <key>' (environment only: a flag would show in ps)")
+    max_batch: int = Field(default=32, ge=1, le=1024, description="most objects per network batch")
+    max_wait_ms: float = Field(default=2.0, ge=0, le=1000, description="longest a batch waits to fill up")
+    max_queue: int = Field(default=64, ge=1, le=100_000, description="requests waiting before 503")
+    deadline_ms: float = Field(default=5000, gt=0, le=600_000, description="per-request deadline (504 after)")
+    max_body_mb: float = Field(default=32, gt=0, le=1024, description="largest request body (413 above)")
+    subscribe: str | None = Field(default=None, description="frames key expression to estimate, e.g. fsnet/frames/**")
+    stream_buffer: int = Field(default=2, ge=1, le=1000, description="frames kept waiting; older ones are dropped")
+    model_name: str = Field(default="*", description="announcements to follow: a model name, or * for any")
+    watch: bool = Field(default=True, description="reload when the checkpoint files change")
+    watch_interval_s: float = Field(default=2.0, gt=0, le=3600)
+    torch_threads: int | None = Field(default=None, ge=1, le=256, description="torch intra-op threads")
+    seed: int = Field(default=0, ge=0, description="seed of the point sampling (same request, same points)")
+
+    @field_validator("checkpoint")
+    @classmethod
+    def _checkpoint_exists(cls, value: Path | None) -> Path | None:
+        if value is not None and not value.exists():
+            raise ValueError(f"checkpoint {str(value)!r} does not exist")
+        return value
+
+    @field_validator("model_name")
+    @classmethod
+    def _name_is_chunk(cls, value: str) -> str:
+        return value if value == "*" else check_key_chunk(value, "model name")
+
+    @field_validator("subscribe")
+    @classmethod
+    def _subscribe_key(cls, value: str | None) -> str | None:
+        if value is not None and (not value.startswith("fsnet/frames/") or " " in value):
+            raise ValueError(f"{value!r} is not a frames key expression (e.g. fsnet/frames/** or fsnet/frames/cam0)")
+        return value
+
+    @property
+    def announcements_key(self) -> str:
+        return MODELS_ALL if self.model_name == "*" else models_key(self.model_name)
+
+    @property
+    def max_body_bytes(self) -> int:
+        return int(self.max_body_mb * 1024 * 1024)

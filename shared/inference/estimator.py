@@ -1,0 +1,166 @@
+"""The estimator: decoded frame -> per-object points -> one micro-batched forward pass -> poses.
+
+Per request, :meth:`Estimator.prepare` crops every detection (the injected :data:`CropFn`, the
+same per-object preprocessing training uses) on the caller's thread; the objects that have
+points go to the inference worker as one job; :meth:`Estimator.finish` assembles the
+:class:`PoseEstimate` in the order of the detections, encodes it once, and publishes exactly
+those bytes (the HTTP body and the zenoh payload are the same bytes). A detection that cannot be
+estimated gets an entry with ``error`` set and never fails the frame.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shared.categories import CATEGORIES
+from shared.geometry.boxes import bbox_pixel_slices
+from shared.inference.batcher import BatchOutput, MicroBatcher
+from shared.inference.errors import DeadlineExceeded, NotReady
+from shared.inference.inputs import DecodedFrame
+from shared.inference.metrics import InferenceMetrics
+from shared.inference.registry import ModelRegistry
+from shared.messages import ObjectPose, PoseEstimate, TimingMs, encode_pose_estimate, failed_object_pose, object_pose
+
+#: (depth_m (H, W) float32, K (3, 3), bbox_xyxy, n_points, rng) -> (n_points, 3) float32 camera-frame
+#: points of the object, or a short reason why there are none (e.g. too few valid depth pixels).
+CropFn = Callable[[np.ndarray, np.ndarray, tuple[float, float, float, float], int, np.random.Generator],
+                  "np.ndarray | str"]
+
+#: Receives every estimate with its encoded JSON (the zenoh pose publisher).
+EstimateSink = Callable[[PoseEstimate, bytes], None]
+
+
+@dataclass
+class Prepared:
+    frame: DecodedFrame
+    started: float  # time.monotonic() when the request arrived
+    deadline: float
+    model_version: str
+    points: np.ndarray  # (K, N, 3) of the objects that have points
+    category: np.ndarray  # (K,)
+    rows: list[int]  # index in frame.objects of each of the K objects
+    errors: dict[int, str] = field(default_factory=dict)
+    preprocess_ms: float = 0.0
+
+
+def _box_problem(bbox: tuple[float, float, float, float], height: int, width: int) -> str | None:
+    x1, y1, x2, y2 = bbox
+    if x2 <= x1 or y2 <= y1:
+        return "empty box (needs x2 > x1 and y2 > y1)"
+    if bbox_pixel_slices(bbox, height, width) is None:
+        return "box lies outside the image"
+    return None
+
+
+class Estimator:
+    def __init__(self, registry: ModelRegistry, batcher: MicroBatcher, crop: CropFn, metrics: InferenceMetrics,
+                 deadline_s: float, publish: EstimateSink | None = None, seed: int = 0):
+        self._registry = registry
+        self._batcher = batcher
+        self._crop = crop
+        self._metrics = metrics
+        self.deadline_s = deadline_s
+        self._publish = publish
+        self._seed = seed
+
+    def prepare(self, frame: DecodedFrame, started: float) -> Prepared:
+        """Crop and sample every detection; raises :class:`NotReady` when no model is loaded."""
+        model = self._registry.current
+        if model is None:
+            raise NotReady("no model is loaded yet; see GET /v2/health/ready and GET /v2/models/fsnet")
+        t0 = time.monotonic()
+        n, info = model.info.n_points, model.info
+        K = frame.intrinsics.matrix()
+        height, width = frame.depth_m.shape
+        # A fresh generator per request: the same request always samples the same points.
+        rng = np.random.default_rng(self._seed)
+        points, category, rows, errors = [], [], [], {}
+        for i, obj in enumerate(frame.objects):
+            problem = obj.error or _box_problem(obj.bbox_xyxy, height, width)
+            if problem is None and obj.category not in info.categories:
+                problem = f"model {info.version} was not trained on category {obj.category!r}"
+            if problem is None:
+                result = self._crop(frame.depth_m, K, obj.bbox_xyxy, n, rng)
+                if isinstance(result, str):
+                    problem = result
+                else:
+                    points.append(result)
+                    category.append(CATEGORIES.index(obj.category))
+                    rows.append(i)
+            if problem is not None:
+                errors[i] = problem
+        stacked = np.stack(points).astype(np.float32, copy=False) if points else np.zeros((0, n, 3), np.float32)
+        return Prepared(frame, started, started + self.deadline_s, info.version, stacked,
+                        np.asarray(category, dtype=np.int64), rows, errors, 1e3 * (time.monotonic() - t0))
+
+    def submit(self, prepared: Prepared) -> Future[BatchOutput] | None:
+        """Queue the prepared objects (None when no object has points: nothing to run)."""
+        if not prepared.rows:
+            return None
+        return self._batcher.submit(prepared.points, prepared.category, prepared.deadline)
+
+    def finish(self, prepared: Prepared, output: BatchOutput | None) -> tuple[PoseEstimate, bytes]:
+        """Assemble, encode and publish the estimate; returns it with its JSON bytes."""
+        frame = prepared.frame
+        objects: list[ObjectPose] = []
+        by_row = {row: k for k, row in enumerate(prepared.rows)}
+        for i, obj in enumerate(frame.objects):
+            error = prepared.errors.get(i)
+            if error is None and output is not None:
+                k = by_row[i]
+                R, t, size = (output.prediction.rotation[k], output.prediction.translation_m[k],
+                              output.prediction.size_m[k])
+                if all(np.all(np.isfinite(a)) for a in (R, t, size)) and np.all(size >= 0):
+                    objects.append(object_pose(obj.category, obj.score, list(obj.bbox_xyxy), R, t, size,
+                                               obj.instance_id))
+                    continue
+                error = "the model produced a non-finite pose or a negative size"
+            objects.append(failed_object_pose(obj.category, obj.score, list(obj.bbox_xyxy), error or "not estimated",
+                                              obj.instance_id))
+        ok = sum(o.error is None for o in objects)
+        self._metrics.objects.labels(result="ok").inc(ok)
+        self._metrics.objects.labels(result="error").inc(len(objects) - ok)
+        timing = TimingMs(decode=frame.decode_ms, preprocess=prepared.preprocess_ms,
+                          queue=output.queue_ms if output else 0.0, model=output.model_ms if output else 0.0,
+                          total=1e3 * (time.monotonic() - prepared.started))
+        estimate = PoseEstimate(model_version=output.model.version if output else prepared.model_version,
+                                camera_id=frame.camera_id, frame_id=frame.frame_id, stamp_ns=frame.stamp_ns,
+                                source_seq=frame.source_seq, objects=objects, timing_ms=timing)
+        payload = encode_pose_estimate(estimate)
+        if self._publish is not None:
+            self._publish(estimate, payload)
+        return estimate, payload
+
+    def estimate(self, frame: DecodedFrame, started: float | None = None) -> tuple[PoseEstimate, bytes]:
+        """Blocking estimate (zenoh queries and streamed frames): prepare, wait for the worker, finish."""
+        prepared = self.prepare(frame, time.monotonic() if started is None else started)
+        future = self.submit(prepared)
+        output = None
+        if future is not None:
+            try:
+                output = future.result(timeout=max(prepared.deadline - time.monotonic(), 0.0))
+            except FutureTimeout:
+                future.cancel()
+                raise DeadlineExceeded(f"no result within the {self.deadline_s:.3g} s deadline") from None
+        return self.finish(prepared, output)
+
+    async def estimate_async(self, frame: DecodedFrame, started: float) -> tuple[PoseEstimate, bytes]:
+        """The same as :meth:`estimate` without blocking the event loop: CPU work runs on threads and
+        the wait for the worker is an await."""
+        prepared = await asyncio.to_thread(self.prepare, frame, started)
+        future = self.submit(prepared)
+        output = None
+        if future is not None:
+            try:
+                output = await asyncio.wait_for(asyncio.wrap_future(future),
+                                                timeout=max(prepared.deadline - time.monotonic(), 0.0))
+            except TimeoutError:
+                raise DeadlineExceeded(f"no result within the {self.deadline_s:.3g} s deadline") from None
+        return await asyncio.to_thread(self.finish, prepared, output)

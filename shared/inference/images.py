@@ -1,0 +1,86 @@
+"""Decoding request images: base64 text, 16-bit depth PNGs and 8-bit colour PNG/JPEG.
+
+Every failure becomes a :class:`BadInput` (400: the bytes are not what they claim to be) or an
+:class:`InvalidInput` (422: a valid image of the wrong kind or size). The image size is checked
+against the intrinsics from the header, before any pixel is decompressed, so a small file
+claiming a huge image costs nothing.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import io
+import warnings
+
+import numpy as np
+from PIL import Image
+
+from shared.inference.errors import BadInput, InvalidInput
+
+_DEPTH_MODES = frozenset({"I;16", "I;16B", "I;16L", "I"})  # Pillow's names for 16-bit greyscale PNGs
+_RGB_MODES = frozenset({"RGB", "RGBA", "L", "LA", "P"})
+
+
+def b64decode(text: str, what: str) -> bytes:
+    """Strict base64 (standard alphabet, padding required); line breaks and spaces are ignored."""
+    try:
+        return base64.b64decode("".join(text.split()), validate=True)
+    except (binascii.Error, ValueError) as e:
+        raise BadInput(f"{what} is not valid base64 ({e})") from None
+
+
+def _open(data: bytes, what: str, width: int, height: int) -> Image.Image:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            image = Image.open(io.BytesIO(data))
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as e:
+        raise InvalidInput(f"{what} is too large an image ({e})") from None
+    except Exception as e:  # Pillow raises many types for garbage bytes; every one means "not an image"
+        raise BadInput(f"{what} is not a readable image ({type(e).__name__}: {e})") from None
+    if image.size != (width, height):
+        raise InvalidInput(f"{what} is {image.size[0]}x{image.size[1]} but the intrinsics say {width}x{height}")
+    return image
+
+
+def _pixels(image: Image.Image, what: str) -> np.ndarray:
+    try:
+        return np.asarray(image)
+    except Exception as e:  # truncated or corrupt compressed data surfaces only when decoding pixels
+        raise BadInput(f"{what} image data is corrupt ({type(e).__name__}: {e})") from None
+
+
+def decode_depth_png(data: bytes, scale_m: float, width: int, height: int) -> np.ndarray:
+    """(H, W) float32 z-depth in metres from a 16-bit PNG whose values are multiples of ``scale_m``."""
+    image = _open(data, "depth", width, height)
+    if image.format != "PNG" or image.mode not in _DEPTH_MODES:
+        raise InvalidInput(f"depth must be a single-channel 16-bit PNG, got a {image.format} image "
+                           f"in mode {image.mode}")
+    pixels = _pixels(image, "depth")
+    return pixels.astype(np.float32) * np.float32(scale_m)
+
+
+def check_color_image(data: bytes, width: int, height: int) -> None:
+    """Check that ``data`` is a complete 8-bit PNG or JPEG of the image size (the network uses depth only)."""
+    image = _open(data, "rgb", width, height)
+    if image.format not in ("PNG", "JPEG") or image.mode not in _RGB_MODES:
+        raise InvalidInput(f"rgb must be an 8-bit PNG or JPEG, got a {image.format} image in mode {image.mode}")
+    try:
+        image.load()
+    except Exception as e:
+        raise BadInput(f"rgb image data is corrupt ({type(e).__name__}: {e})") from None
+
+
+def encode_depth_png(depth_m: np.ndarray, scale_m: float = 0.001) -> bytes:
+    """The 16-bit PNG of a float depth image (clients, tests and benchmarks build requests with it)."""
+    units = np.clip(np.round(np.nan_to_num(depth_m) / scale_m), 0, 65535).astype(np.uint16)
+    buf = io.BytesIO()
+    Image.fromarray(units).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def encode_color_png(rgb: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(rgb, dtype=np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()

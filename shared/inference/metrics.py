@@ -1,0 +1,51 @@
+"""Prometheus metrics of one inference service, on their own registry (several services may share
+a process in tests, and a global registry would mix their counts)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+
+_LATENCY_BUCKETS = (0.005, 0.01, 0.02, 0.03, 0.04, 0.06, 0.08, 0.1, 0.15, 0.25, 0.5, 1.0, 2.5, 5.0)
+_BATCH_BUCKETS = (1, 2, 4, 8, 16, 32, 64, 128, 256)
+
+
+class InferenceMetrics:
+    def __init__(self) -> None:
+        self.registry = CollectorRegistry()
+        r = self.registry
+        self.request_seconds = Histogram("fsnet_http_request_duration_seconds", "HTTP request latency",
+                                         ["route", "method"], buckets=_LATENCY_BUCKETS, registry=r)
+        self.responses = Counter("fsnet_http_responses", "HTTP responses by route and status",
+                                 ["route", "status"], registry=r)
+        self.batch_objects = Histogram("fsnet_batch_objects", "objects per network batch",
+                                       buckets=_BATCH_BUCKETS, registry=r)
+        self.batch_requests = Histogram("fsnet_batch_requests", "requests (or frames) sharing one network batch",
+                                        buckets=_BATCH_BUCKETS, registry=r)
+        self.batch_seconds = Histogram("fsnet_batch_duration_seconds", "network forward time per batch",
+                                       buckets=_LATENCY_BUCKETS, registry=r)
+        self.queue_depth = Gauge("fsnet_queue_depth", "requests waiting for the inference worker", registry=r)
+        self.objects = Counter("fsnet_objects", "objects answered, by result (ok or error)", ["result"], registry=r)
+        self.model_info = Gauge("fsnet_model_info", "1 for the model version being served", ["version"], registry=r)
+        self.reloads = Counter("fsnet_model_reloads", "model loads by result (ok, failed)", ["result"], registry=r)
+        self.published = Counter("fsnet_poses_published", "pose estimates published on zenoh", registry=r)
+        self.stream_frames = Counter("fsnet_stream_frames", "streamed frames by outcome "
+                                     "(estimated, dropped: oldest evicted when frames come too fast, "
+                                     "busy: queue full, failed)", ["outcome"], registry=r)
+        self.zenoh_rejected = Gauge("fsnet_zenoh_rejected_payloads", "zenoh payloads that failed to decode",
+                                    registry=r)
+
+    def watch_queue(self, depth: Callable[[], int]) -> None:
+        self.queue_depth.set_function(depth)
+
+    def watch_rejected(self, rejected: Callable[[], int]) -> None:
+        self.zenoh_rejected.set_function(rejected)
+
+    def serving(self, version: str) -> None:
+        self.model_info.clear()
+        self.model_info.labels(version=version).set(1)
+
+    def exposition(self) -> tuple[bytes, str]:
+        """The text exposition format and its content type."""
+        return generate_latest(self.registry), CONTENT_TYPE_LATEST

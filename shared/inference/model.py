@@ -1,0 +1,103 @@
+"""The model-facing seam of the inference service: a small protocol and its torch adapter.
+
+Everything else in the service (batching, reload, HTTP, zenoh) talks to a :class:`PoseModel`
+and never to torch or to the network code directly. A :data:`ModelFactory` turns a checkpoint's
+JSON config and safetensors weights into a :class:`PoseModel`; :func:`fsnet_factory` is the
+one for the project's FS-Net.
+
+CONVENTIONS
+- ``points_cam_m``: (B, N, 3) float32, metres, camera frame (the object crop, not centred).
+- ``category``: (B,) int64 index into :data:`shared.categories.CATEGORIES`.
+- Outputs are camera-from-object: ``rotation`` (B, 3, 3) ``R_cam_from_obj``, ``translation_m``
+  (B, 3) the box centre in the camera frame, ``size_m`` (B, 3) box extents, all float64.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """What the service reports about a loaded model (``/v2/models/fsnet``, responses, metrics)."""
+
+    version: str
+    sha256: str
+    origin: str  # checkpoint path or zenoh key it came from
+    n_points: int
+    preset: str
+    representation: str
+    categories: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Prediction:
+    rotation: np.ndarray  # (B, 3, 3)
+    translation_m: np.ndarray  # (B, 3)
+    size_m: np.ndarray  # (B, 3)
+
+    def __len__(self) -> int:
+        return len(self.rotation)
+
+    def rows(self, start: int, stop: int) -> Prediction:
+        return Prediction(self.rotation[start:stop], self.translation_m[start:stop], self.size_m[start:stop])
+
+
+class PoseModel(Protocol):
+    info: ModelInfo
+
+    def predict(self, points_cam_m: np.ndarray, category: np.ndarray) -> Prediction:
+        """Poses and sizes of B objects; see the module CONVENTIONS for shapes."""
+        ...
+
+
+@dataclass(frozen=True)
+class ModelIdentity:
+    """Where a model came from, known before it is built."""
+
+    version: str
+    sha256: str
+    origin: str
+
+
+#: Builds a model from its checkpoint: (model JSON config, safetensors weights, identity) -> model.
+ModelFactory = Callable[[dict[str, Any], dict[str, torch.Tensor], ModelIdentity], PoseModel]
+
+
+class TorchPoseModel:
+    """A :class:`PoseModel` around any module called as ``module(points, category)`` whose output has
+    ``rotation``, ``translation_m`` and ``size_m`` tensors (the FS-Net interface)."""
+
+    def __init__(self, module: torch.nn.Module, info: ModelInfo):
+        self.module = module.eval()
+        self.info = info
+
+    def predict(self, points_cam_m: np.ndarray, category: np.ndarray) -> Prediction:
+        with torch.inference_mode():
+            out = self.module(torch.from_numpy(np.ascontiguousarray(points_cam_m, dtype=np.float32)),
+                              torch.from_numpy(np.ascontiguousarray(category, dtype=np.int64)))
+        return Prediction(rotation=out.rotation.double().numpy(), translation_m=out.translation_m.double().numpy(),
+                          size_m=out.size_m.double().numpy())
+
+
+def check_prediction(prediction: Prediction, batch: int) -> None:
+    """Raise ValueError unless the prediction has the documented shapes for ``batch`` objects."""
+    shapes = {"rotation": (batch, 3, 3), "translation_m": (batch, 3), "size_m": (batch, 3)}
+    for name, shape in shapes.items():
+        got = np.shape(getattr(prediction, name))
+        if got != shape:
+            raise ValueError(f"model returned {name} of shape {got}, expected {shape}")
+
+
+def fsnet_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], identity: ModelIdentity) -> PoseModel:
+    """The project's FS-Net, rebuilt from a checkpoint written by the trainer (shared/train)."""
+    try:
+        import shared.model  # noqa: F401  (lands with the model issue; until then no checkpoint can load)
+    except ImportError:
+        raise RuntimeError("this build has no FS-Net model code (shared.model); cannot load a checkpoint") from None
+    raise RuntimeError("shared.model is present but fsnet_factory is not wired to it yet")

@@ -1,0 +1,61 @@
+"""The zenoh queryable ``fsnet/estimate``: the same request and reply as ``POST /estimate``.
+
+The query payload is an :class:`EstimateRequest` as JSON; the reply is the :class:`PoseEstimate`
+JSON (the bytes an HTTP client would get), or ``reply_err`` with the RFC 9457 problem as JSON.
+The zenoh callback only hands the query to a small thread pool (callbacks must not block), which
+answers after the estimate; at most ``max_pending`` queries wait, beyond that they get a 503
+problem at once.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import zenoh
+
+from shared.inference.errors import BadInput, InferenceError, Overloaded
+from shared.inference.estimator import Estimator
+from shared.inference.inputs import decode_request, parse_estimate_request
+from shared.messages.keys import ESTIMATE
+
+log = logging.getLogger(__name__)
+
+
+class EstimateQueryable:
+    def __init__(self, session: zenoh.Session, estimator: Estimator, workers: int = 2, max_pending: int = 16):
+        self._estimator = estimator
+        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="fsnet-estimate-query")
+        self._slots = threading.BoundedSemaphore(max_pending)
+        self._queryable = session.declare_queryable(ESTIMATE, self._on_query)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        if not self._slots.acquire(blocking=False):
+            _reply_problem(query, Overloaded("too many fsnet/estimate queries in flight"))
+            return
+        self._pool.submit(self._answer, query)
+
+    def _answer(self, query: zenoh.Query) -> None:
+        try:
+            if query.payload is None:
+                raise BadInput("the query has no payload; send an EstimateRequest as JSON")
+            request = parse_estimate_request(query.payload.to_bytes())
+            _, payload = self._estimator.estimate(decode_request(request))
+            query.reply(ESTIMATE, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+        except InferenceError as e:
+            _reply_problem(query, e)
+        except Exception as e:  # a bug must still answer the querier, not leave it waiting for its timeout
+            log.exception("fsnet/estimate query failed")
+            _reply_problem(query, InferenceError(f"{type(e).__name__}: {e}"))
+        finally:
+            self._slots.release()
+
+    def close(self) -> None:
+        self._queryable.undeclare()
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _reply_problem(query: zenoh.Query, error: InferenceError) -> None:
+    query.reply_err(json.dumps(error.problem_json(ESTIMATE)), encoding=zenoh.Encoding.APPLICATION_JSON)

@@ -1,0 +1,121 @@
+"""Sources of new models: a watched checkpoint path and model announcements over zenoh.
+
+Both only *request* a load from :class:`ModelRegistry`, which builds and warms the model in the
+background and swaps it in between batches (or keeps the old one if the new one fails).
+
+Announcements: a :class:`ModelAnnouncement` on ``fsnet/models/<name>`` names the weights key;
+the service queries it and expects one reply whose payload is the ``model.safetensors`` bytes
+and whose attachment is the ``model.json`` bytes. The weights must match the announced size and
+SHA-256 before anything is built from them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from shared.inference.checkpoints import (
+    ModelLoadError,
+    build_model,
+    checkpoint_signature,
+    load_checkpoint_model,
+    parse_model_json,
+)
+from shared.inference.model import ModelFactory, ModelIdentity, PoseModel
+from shared.inference.registry import ModelRegistry
+from shared.messages import ModelAnnouncement, decode_model_announcement
+from shared.transport import DecodingSubscriber
+
+log = logging.getLogger(__name__)
+
+
+class CheckpointWatcher:
+    """Poll ``resolve()`` every ``interval_s``; load the checkpoint whenever its files change.
+
+    Polling (stat only) rather than inotify: it works on every filesystem, including bind mounts
+    and network volumes, and costs nothing at a 1-2 s interval. The first poll loads whatever is
+    there, so this is also how the service loads its start-up model.
+    """
+
+    def __init__(self, resolve: Callable[[], Path | None], registry: ModelRegistry, factory: ModelFactory,
+                 interval_s: float = 2.0, watch: bool = True):
+        self._resolve = resolve
+        self._registry = registry
+        self._factory = factory
+        self._interval_s = interval_s
+        self._seen: tuple[Any, ...] | None = None
+        self._stop = threading.Event()
+        self.poll()
+        self._thread = threading.Thread(target=self._run, name="fsnet-checkpoint-watch", daemon=True)
+        if watch:
+            self._thread.start()
+
+    def poll(self) -> None:
+        path = self._resolve()
+        signature = checkpoint_signature(path)
+        if path is None or signature is None or signature == self._seen:
+            return
+        self._seen = signature
+        self._registry.request_load(str(path), lambda: load_checkpoint_model(path, self._factory))
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._interval_s):
+            try:
+                self.poll()
+            except OSError as e:  # a checkpoint being replaced can vanish between resolve and stat
+                log.debug("checkpoint poll: %s", e)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=10)
+
+
+def fetch_announced_model(session: zenoh.Session, announcement: ModelAnnouncement, factory: ModelFactory,
+                          timeout_s: float = 30.0) -> PoseModel:
+    """Query the announced weights, check size and SHA-256, and build the model."""
+    key = announcement.weights_key
+    for reply in session.get(key, timeout=timeout_s):
+        if reply.err is not None:
+            raise ModelLoadError(f"{key} answered an error: {reply.err.payload.to_bytes()[:200]!r}")
+        weights = reply.ok.payload.to_bytes()
+        if len(weights) != announcement.nbytes:
+            raise ModelLoadError(f"{key}: got {len(weights)} bytes, the announcement says {announcement.nbytes}")
+        sha256 = hashlib.sha256(weights).hexdigest()
+        if sha256 != announcement.sha256:
+            raise ModelLoadError(f"{key}: SHA-256 {sha256} does not match the announced {announcement.sha256}")
+        if reply.ok.attachment is None:
+            raise ModelLoadError(f"{key}: the reply has no model.json attachment")
+        model_json = parse_model_json(reply.ok.attachment.to_bytes(), key)
+        return build_model(weights, model_json, ModelIdentity(announcement.version, sha256, key), factory)
+    raise ModelLoadError(f"no reply from {key} within {timeout_s:.0f} s")
+
+
+class AnnouncementReloader:
+    """Subscribe to model announcements on ``key`` and load each announced model."""
+
+    def __init__(self, session: zenoh.Session, key: str, registry: ModelRegistry, factory: ModelFactory,
+                 timeout_s: float = 30.0):
+        self._session = session
+        self._registry = registry
+        self._factory = factory
+        self._timeout_s = timeout_s
+        self.subscriber = DecodingSubscriber(session, key, decode_model_announcement, self._on_announcement)
+
+    def _on_announcement(self, announcement: ModelAnnouncement, _sample: zenoh.Sample) -> None:
+        current = self._registry.current
+        if current is not None and current.info.sha256 == announcement.sha256:
+            return
+        log.info("model %s announced, fetching %s", announcement.version, announcement.weights_key)
+        # Only hand over: the query and the load run on the registry's loader thread, not this callback.
+        self._registry.request_load(announcement.weights_key, lambda: fetch_announced_model(
+            self._session, announcement, self._factory, self._timeout_s))
+
+    def close(self) -> None:
+        self.subscriber.close()

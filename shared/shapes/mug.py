@@ -62,15 +62,17 @@ class MugParams:
 
 def sample_mug_params(rng: np.random.Generator) -> MugParams:
     """Draw a mug: 7-11.5 cm across, 6-13 cm tall, straight to tapered walls, C/D/square handles."""
-    rim_radius = rng.uniform(0.035, 0.0575)
-    height = float(np.clip(2.0 * rim_radius * rng.uniform(0.7, 1.35), 0.06, 0.13))
+    widest_radius = rng.uniform(0.035, 0.0575)
+    height = float(np.clip(2.0 * widest_radius * rng.uniform(0.7, 1.35), 0.06, 0.13))
     wall = rng.uniform(0.0035, 0.007)
+    flare = rng.uniform(-0.15, 0.2)
     body = VesselParams(
-        rim_radius_m=rim_radius,
+        # A mug that narrows upward (flare < 0) is widest at the bottom.
+        rim_radius_m=widest_radius * min(1.0 + flare, 1.0),
         wall_height_m=height,
         base_fraction=rng.uniform(0.0, 0.4),
         exponent=rng.uniform(3.5, 10.0),
-        flare=rng.uniform(-0.15, 0.2),
+        flare=flare,
         flare_power=1.0,
         wall_m=wall,
         bottom_m=wall * rng.uniform(1.2, 2.0),
@@ -104,25 +106,26 @@ def handle_part(h: HandleParams, body: VesselProfile) -> Part:
     there along -X into the wall and ends in a flat cap at ``x_end``. The cap's corners at
     z = +-half_depth must stay inside the outer facets and its centre outside the inner
     wall; the cap is put as far out as the first allows, and the tube is made flatter
-    (smaller ``half_depth``) where a thin wall leaves no room otherwise.
+    (smaller ``half_depth``) where a thin wall leaves no room otherwise. A lower
+    attachment on the rounded bottom corner, where the wall curves away, moves up until
+    the wall can hold it.
     """
     half_width, half_depth = h.half_width_m, h.half_depth_m
-    windows = []
-    for y_attach in (h.top_m, h.bottom_m):
-        y = np.linspace(y_attach - half_width, y_attach + half_width, 9)
-        r_out = np.interp(y, body.outer_wall[:, 1], body.outer_wall[:, 0])
-        # Below the inner bottom there is no cavity, hence left=0.
-        r_in = np.interp(y, body.inner_wall[:, 1], body.inner_wall[:, 0], left=0.0)
-        # The body's facets lie inside its true circle by up to r (1 - cos(pi / segments)).
-        r_facet = r_out.min() * np.cos(np.pi / SEGMENTS) - _WALL_CLEARANCE_M
-        r_cavity = r_in.max() + _WALL_CLEARANCE_M
-        if r_facet <= r_cavity:
-            raise ValueError(f"mug wall too thin to hold a handle at y = {y_attach:.4f} m")
-        half_depth = min(half_depth, np.sqrt(r_facet**2 - r_cavity**2))
-        windows.append((r_facet, r_out.max()))
-    x_top, x_bottom = (np.sqrt(r_facet**2 - half_depth**2) for r_facet, _ in windows)
-    loop = _handle_loop(h, max(x_wall for _, x_wall in windows))
-    centerline = np.concatenate([[[x_top, h.top_m]], loop, [[x_bottom, h.bottom_m]]])
+    top = _attachment(body, h.top_m, half_width)
+    bottom_m = h.bottom_m
+    bottom = _attachment(body, bottom_m, half_width)
+    while bottom is None and bottom_m < h.top_m - 4.0 * half_width:
+        bottom_m += 0.001
+        bottom = _attachment(body, bottom_m, half_width)
+    if top is None or bottom is None:
+        raise ValueError(f"mug wall ({body.outer_wall[-1, 0] - body.inner_wall[-1, 0]:.4f} m at the rim) "
+                         "too thin to hold a handle")
+    (top_facet, top_cavity, top_wall), (bottom_facet, bottom_cavity, bottom_wall) = top, bottom
+    half_depth = min(half_depth, np.sqrt(top_facet**2 - top_cavity**2),
+                     np.sqrt(bottom_facet**2 - bottom_cavity**2))
+    x_top, x_bottom = np.sqrt(top_facet**2 - half_depth**2), np.sqrt(bottom_facet**2 - half_depth**2)
+    loop = _handle_loop(h.top_m, bottom_m, h, max(top_wall, bottom_wall))
+    centerline = np.concatenate([[[x_top, h.top_m]], loop, [[x_bottom, bottom_m]]])
     # Keep the tube from folding through itself on the inside of its tightest bend.
     fold_limit = 0.8 * min_curvature_radius_m(centerline)
     if half_width > fold_limit:
@@ -131,12 +134,27 @@ def handle_part(h: HandleParams, body: VesselProfile) -> Part:
     return sweep_tube(centerline, half_width, half_depth, HANDLE_SIDES, h.roundness)
 
 
-def _handle_loop(h: HandleParams, x_wall_m: float) -> np.ndarray:
+def _attachment(body: VesselProfile, y_m: float, half_width_m: float) -> tuple[float, float, float] | None:
+    """Room for a handle end at height ``y_m``: (outer facet radius, cavity radius, outer wall radius).
+
+    The two radii already include the clearance; None when they leave no room.
+    """
+    y = np.linspace(y_m - half_width_m, y_m + half_width_m, 9)
+    r_out = np.interp(y, body.outer_wall[:, 1], body.outer_wall[:, 0])
+    # Below the inner bottom there is no cavity, hence left=0.
+    r_in = np.interp(y, body.inner_wall[:, 1], body.inner_wall[:, 0], left=0.0)
+    # The body's facets lie inside its true circle by up to r (1 - cos(pi / segments)).
+    r_facet = r_out.min() * np.cos(np.pi / SEGMENTS) - _WALL_CLEARANCE_M
+    r_cavity = r_in.max() + _WALL_CLEARANCE_M
+    return (r_facet, r_cavity, r_out.max()) if r_facet > r_cavity else None
+
+
+def _handle_loop(top_m: float, bottom_m: float, h: HandleParams, x_wall_m: float) -> np.ndarray:
     """(HANDLE_POINTS, 2) loop from the upper to the lower attachment, bulging toward +X."""
     theta = np.linspace(np.pi / 2, -np.pi / 2, HANDLE_POINTS)
     e = 2.0 / h.squareness
     cos_t, sin_t = np.cos(theta), np.sin(theta)
-    half_span = (h.top_m - h.bottom_m) / 2.0
+    half_span = (top_m - bottom_m) / 2.0
     x = x_wall_m + h.reach_m * np.abs(cos_t) ** e * (1.0 + h.skew * sin_t)
-    y = (h.top_m + h.bottom_m) / 2.0 + half_span * np.sign(sin_t) * np.abs(sin_t) ** e
+    y = (top_m + bottom_m) / 2.0 + half_span * np.sign(sin_t) * np.abs(sin_t) ** e
     return np.stack([x, y], axis=1)

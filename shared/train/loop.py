@@ -1,0 +1,203 @@
+"""The training loop: batches -> online augmentation -> FS-Net -> losses -> Adam -> checkpoints.
+
+Reads top to bottom in :meth:`Trainer.run`. Rank 0 alone writes the metrics CSV, the loss plot and
+checkpoints, and calls ``on_checkpoint`` (the service announces the model over zenoh there).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+import shared
+from shared.augment.pipeline import BatchAugmenter
+from shared.model.checkpoint import check_compatible
+from shared.model.config import FSNetConfig
+from shared.train.checkpoint import (
+    SavedCheckpoint,
+    latest_checkpoint,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from shared.train.config import TrainConfig
+from shared.train.distributed import DistInfo
+from shared.train.metrics import MetricsLog, plot_losses
+from shared.train.sources import BatchSource
+from shared.train.validation import Validator
+
+log = logging.getLogger(__name__)
+
+TRAIN_CONFIG_JSON = "train_config.json"
+MODEL_CONFIG_JSON = "model_config.json"
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    step: int
+    last_checkpoint: SavedCheckpoint | None
+    final_loss: float
+    samples_per_s: float
+    stopped_early: bool
+
+
+class Trainer:
+    def __init__(self, config: TrainConfig, model_config: FSNetConfig, source: BatchSource, run_dir: Path,
+                 dist: DistInfo, *, resume: bool = False, init_from: Path | None = None,
+                 validator: Validator | None = None,
+                 on_checkpoint: Callable[[SavedCheckpoint], None] | None = None, show_progress: bool = True):
+        self.config = config
+        self.model_config = model_config
+        self.source = source
+        self.run_dir = Path(run_dir)
+        self.dist = dist
+        self.validator = validator
+        self.on_checkpoint = on_checkpoint
+        self.show_progress = show_progress and dist.is_main
+        self.device = dist.device
+
+        torch.manual_seed(config.seed + dist.rank)
+        self.data_rng = np.random.default_rng([config.seed, dist.rank])
+        self.augment_gen = torch.Generator(device=self.device).manual_seed(config.seed * 1000 + dist.rank)
+        self.augmenter = BatchAugmenter(config.augment)
+
+        self.model = model_config.setup().to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.optim.lr, betas=config.optim.betas,
+                                          weight_decay=config.optim.weight_decay)
+        self.step = 0
+        self.last_checkpoint: SavedCheckpoint | None = None
+        self._restore(resume, init_from)
+        self.ddp = self.model
+        if dist.is_distributed:
+            self.ddp = torch.nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+        if dist.is_main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            (self.run_dir / TRAIN_CONFIG_JSON).write_text(config.to_json() + "\n")
+            (self.run_dir / MODEL_CONFIG_JSON).write_text(model_config.to_json() + "\n")
+        self.metrics = MetricsLog(self.run_dir, resume_step=self.step) if dist.is_main else None
+
+    # --- start-up: resume a run, or initialise from another model's weights -------------------
+    def _restore(self, resume: bool, init_from: Path | None) -> None:
+        latest = latest_checkpoint(self.run_dir) if resume else None
+        if latest is not None:
+            ckpt = load_checkpoint(latest, map_location=self.device)
+            check_compatible(self.model_config, ckpt.model_json, source=str(latest))
+            self.model.load_state_dict(ckpt.model_state)
+            if ckpt.optimizer_state is not None:
+                self.optimizer.load_state_dict(ckpt.optimizer_state)
+            set_rng_state(ckpt.train_state["rng"], {"data": self.data_rng, "augment": self.augment_gen})
+            self.step = int(ckpt.train_state["step"])
+            log.info("resumed %s at step %d", latest, self.step)
+        elif init_from is not None:
+            ckpt = load_checkpoint(init_from, map_location=self.device)
+            check_compatible(self.model_config, ckpt.model_json, source=str(init_from))
+            self.model.load_state_dict(ckpt.model_state)
+            log.info("initialised weights from %s (step %s)", init_from, ckpt.train_state.get("step"))
+
+    # --- the loop ---------------------------------------------------------------------------
+    def run(self, stop: threading.Event | None = None) -> TrainResult:
+        stop = stop or threading.Event()
+        cfg = self.config
+        self.model.train()
+        bar = tqdm(total=cfg.steps, initial=self.step, disable=not self.show_progress, unit="step",
+                   dynamic_ncols=True)
+        window_samples, window_start = 0, time.perf_counter()
+        total_samples, run_start = 0, time.perf_counter()
+        loss_value = math.nan
+        while self.step < cfg.steps and not stop.is_set():
+            lr = cfg.optim.lr_at(self.step)
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
+            batch = self.source.next_batch(cfg.batch_size, self.data_rng)
+            batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+            batch = self.augmenter(batch, self.augment_gen)
+            losses = self._train_step(batch)
+            self.step += 1
+            window_samples += cfg.batch_size
+            total_samples += cfg.batch_size
+            loss_value = float(losses["total"])
+            bar.update(1)
+            if self.step % cfg.log_every == 0 or self.step == cfg.steps:
+                elapsed = time.perf_counter() - window_start
+                rate = window_samples / elapsed if elapsed > 0 else math.nan
+                self._log(losses, lr, rate)
+                bar.set_postfix(loss=f"{loss_value:.4f}", samples_s=f"{rate:.1f}")
+                window_samples, window_start = 0, time.perf_counter()
+            if self.validator is not None and cfg.val_every and self.step % cfg.val_every == 0:
+                self._validate()
+            if self.step % cfg.checkpoint_every == 0:
+                self.checkpoint()
+        bar.close()
+        if self.last_checkpoint is None or self.last_checkpoint.step != self.step:
+            self.checkpoint()
+        elapsed = time.perf_counter() - run_start
+        return TrainResult(step=self.step, last_checkpoint=self.last_checkpoint, final_loss=loss_value,
+                           samples_per_s=total_samples / elapsed if elapsed > 0 else math.nan,
+                           stopped_early=self.step < cfg.steps)
+
+    def _train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        autocast = (torch.autocast("cuda", dtype=torch.bfloat16)
+                    if self.config.bf16 and self.device.type == "cuda" else contextlib.nullcontext())
+        with autocast:
+            out = self.ddp(batch["points"], batch["category"])
+            losses = self.model.loss(out, batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        if self.config.optim.grad_clip_norm > 0:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.optim.grad_clip_norm)
+        self.optimizer.step()
+        return {k: v.detach() for k, v in losses.items()}
+
+    # --- what a person follows ----------------------------------------------------------------
+    def _log(self, losses: dict[str, torch.Tensor], lr: float, samples_per_s: float) -> None:
+        if self.metrics is None:
+            return
+        stats = self.source.stats()
+        row: dict[str, float | int | str] = {"step": self.step, "loss": float(losses["total"])}
+        row.update({f"loss_{k}": float(v) for k, v in losses.items() if k != "total"})
+        row.update({"lr": lr, "samples_per_s": samples_per_s, "frames_stored": stats.frames_stored,
+                    "frames_added": stats.frames_added, "frames_dropped": stats.frames_dropped,
+                    "reuse_ratio": stats.reuse_ratio, "wall_time": time.time()})
+        self.metrics.append(row)
+        if self.step % (self.config.log_every * 10) == 0:
+            plot_losses(self.run_dir, self.metrics.read())
+
+    def _validate(self) -> None:
+        self.model.eval()
+        try:
+            figures = self.validator.evaluate(self.model, self.device)
+        finally:
+            self.model.train()
+        if self.dist.is_main:
+            self.validator.log(self.run_dir, self.step, figures)
+
+    def checkpoint(self) -> SavedCheckpoint | None:
+        """Rank 0 writes a checkpoint (atomically) and calls ``on_checkpoint``; other ranks return None."""
+        if not self.dist.is_main:
+            return None
+        train_state = {"rng": rng_state({"data": self.data_rng, "augment": self.augment_gen}),
+                       "config": self.config.to_dict(), "code_version": shared.__version__,
+                       "replay": vars(self.source.stats()) if hasattr(self.source.stats(), "__dict__") else {}}
+        saved = save_checkpoint(self.run_dir, self.step, self.model.state_dict(), self.model_config.to_dict(),
+                                self.optimizer, train_state, keep_last=self.config.keep_last)
+        self.last_checkpoint = saved
+        if self.metrics is not None:
+            plot_losses(self.run_dir, self.metrics.read())
+        if self.on_checkpoint is not None:
+            try:
+                self.on_checkpoint(saved)
+            except Exception:
+                log.exception("on_checkpoint hook failed for %s", saved.path)
+        return saved

@@ -145,17 +145,16 @@ def object_points(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, fl
         raise ValueError(f"n_points must be >= 1, got {n_points}")
     if min_points < 1:
         raise ValueError(f"min_points must be >= 1, got {min_points}")
-    window = windowed_points(depth_m, K, bbox_xyxy, window_radius_m=window_radius_m,
-                             centre_fraction=centre_fraction)
+    window = _window_pixels(depth_m, K, bbox_xyxy, window_radius_m, centre_fraction)
     if isinstance(window, SkipReason):
         return window
-    n_valid = len(window.points_cam_m)
+    n_valid = len(window.pixels_vu)
     if n_valid < min_points:
         return SkipReason.FEW_VALID_POINTS
-    index = _sample_indices(n_valid, n_points, rng)
-    return ObjectPoints(points_cam_m=window.points_cam_m[index].astype(np.float32),
-                        pixels_vu=window.pixels_vu[index], n_valid=n_valid,
-                        centre_cam_m=window.centre_cam_m, window_radius_m=window.window_radius_m)
+    # Sample pixels first: back-projecting only the chosen ones gives the same points, for less work.
+    pixels = window.pixels_vu[_sample_indices(n_valid, n_points, rng)]
+    return ObjectPoints(points_cam_m=_backproject(depth_m, K, pixels).astype(np.float32), pixels_vu=pixels,
+                        n_valid=n_valid, centre_cam_m=window.centre_cam_m, window_radius_m=window.window_radius_m)
 
 
 def windowed_points(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, float, float, float], *,
@@ -167,6 +166,23 @@ def windowed_points(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, 
         ``SkipReason.BOX_OUTSIDE_IMAGE`` when the box covers no pixel, or
         ``SkipReason.FEW_VALID_POINTS`` when no pixel of the box has a depth.
     """
+    window = _window_pixels(depth_m, K, bbox_xyxy, window_radius_m, centre_fraction)
+    if isinstance(window, SkipReason):
+        return window
+    return WindowedPoints(points_cam_m=_backproject(depth_m, K, window.pixels_vu), pixels_vu=window.pixels_vu,
+                          centre_cam_m=window.centre_cam_m, window_radius_m=window.window_radius_m)
+
+
+@dataclass(frozen=True, eq=False)
+class _WindowPixels:
+    pixels_vu: np.ndarray  # (M, 2) int64, row-major
+    centre_cam_m: np.ndarray
+    window_radius_m: float
+
+
+def _window_pixels(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, float, float, float],
+                   window_radius_m: float, centre_fraction: float) -> _WindowPixels | SkipReason:
+    """The (row, column) pixels of the box whose valid points lie in the 3D window."""
     depth = _checked_depth(depth_m)
     box = _checked_bbox(bbox_xyxy)
     if not window_radius_m > 0:
@@ -181,28 +197,52 @@ def windowed_points(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, 
     valid = np.isfinite(crop) & (crop > 0)
     if not valid.any():
         return SkipReason.FEW_VALID_POINTS
-    v, u = np.nonzero(valid)
-    v += rows.start
-    u += cols.start
-    points = backproject_pixels(np.stack([u, v], axis=-1), crop[valid], K)
-    centre = _centre_estimate(points, u, v, box, centre_fraction)
-    inside = np.sum((points - centre) ** 2, axis=1) <= window_radius_m ** 2
-    return WindowedPoints(points_cam_m=points[inside], pixels_vu=np.stack([v, u], axis=-1)[inside],
-                          centre_cam_m=centre, window_radius_m=float(window_radius_m))
+    K = np.asarray(K, dtype=np.float64)
+    centre = _centre_estimate(depth, K, box, centre_fraction, fallback=(rows, cols))
+    # Window test on the pixel grid, p = z * ((u - cx) / fx, (v - cy) / fy, 1): no (M, 3) array of
+    # every box point is built (a large box holds 10^5 valid pixels).
+    ray_x = (np.arange(cols.start, cols.stop) - K[0, 2]) / K[0, 0]
+    ray_y = (np.arange(rows.start, rows.stop) - K[1, 2]) / K[1, 1]
+    with np.errstate(invalid="ignore"):
+        distance2 = ((crop * ray_x[None, :] - centre[0]) ** 2 + (crop * ray_y[:, None] - centre[1]) ** 2
+                     + (crop - centre[2]) ** 2)
+        inside = valid & (distance2 <= window_radius_m ** 2)
+    return _WindowPixels(pixels_vu=_pixels_where(inside, rows, cols), centre_cam_m=centre,
+                         window_radius_m=float(window_radius_m))
 
 
-def _centre_estimate(points: np.ndarray, u: np.ndarray, v: np.ndarray,
-                     box: tuple[float, float, float, float], centre_fraction: float) -> np.ndarray:
-    """Coordinate-wise median of the points in the central part of the box (all points if none)."""
+def _centre_estimate(depth: np.ndarray, K: np.ndarray, box: tuple[float, float, float, float],
+                     centre_fraction: float, fallback: tuple[slice, slice]) -> np.ndarray:
+    """Coordinate-wise median of the valid points in the central part of the box.
+
+    The central part is the box scaled by ``centre_fraction`` about its centre, with the same
+    pixel-membership rule; when it holds no valid pixel, all valid pixels of the box (``fallback``).
+    """
     x1, y1, x2, y2 = box
-    half_w = 0.5 * centre_fraction * (x2 - x1)
-    half_h = 0.5 * centre_fraction * (y2 - y1)
-    cx, cy = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
-    # The same pixel-membership rule as bbox_pixel_slices, applied to the central box.
-    central = ((u >= cx - half_w - 0.5) & (u < cx + half_w - 0.5)
-               & (v >= cy - half_h - 0.5) & (v < cy + half_h - 0.5))
-    chosen = points[central] if central.any() else points
-    return np.median(chosen, axis=0)
+    half_w, half_h = 0.5 * centre_fraction * (x2 - x1), 0.5 * centre_fraction * (y2 - y1)
+    cu, cv = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+    central = bbox_pixel_slices((cu - half_w, cv - half_h, cu + half_w, cv + half_h), *depth.shape)
+    points = _valid_points(depth, K, *central) if central is not None else np.empty((0, 3))
+    if len(points) == 0:
+        points = _valid_points(depth, K, *fallback)
+    return np.median(points, axis=0)
+
+
+def _valid_points(depth: np.ndarray, K: np.ndarray, rows: slice, cols: slice) -> np.ndarray:
+    crop = depth[rows, cols]
+    return _backproject(depth, K, _pixels_where(np.isfinite(crop) & (crop > 0), rows, cols))
+
+
+def _pixels_where(keep: np.ndarray, rows: slice, cols: slice) -> np.ndarray:
+    """(M, 2) int64 (row, column) image pixels of the True entries of a crop mask, row-major."""
+    v, u = np.nonzero(keep)
+    return np.stack([v + rows.start, u + cols.start], axis=-1).astype(np.int64)
+
+
+def _backproject(depth: np.ndarray, K: np.ndarray, pixels_vu: np.ndarray) -> np.ndarray:
+    """(M, 3) float64 camera-frame points of (row, column) pixels at their depths."""
+    v, u = pixels_vu[:, 0], pixels_vu[:, 1]
+    return backproject_pixels(np.stack([u, v], axis=-1), np.asarray(depth)[v, u], K)
 
 
 def _sample_indices(n_valid: int, n_points: int, rng: np.random.Generator) -> np.ndarray:

@@ -33,10 +33,10 @@ log = logging.getLogger(__name__)
 
 
 class InferenceService:
-    """Build with settings (and, in tests, another model factory or crop); :meth:`start` opens
+    """Build with settings (and, in tests, another model factory); :meth:`start` opens
     everything, :meth:`close` closes it in reverse order."""
 
-    def __init__(self, settings: InferSettings, factory: ModelFactory = fsnet_factory, crop: CropFn | None = None):
+    def __init__(self, settings: InferSettings, factory: ModelFactory = fsnet_factory, crop: CropFn = training_crop):
         self.settings = settings
         self.metrics = InferenceMetrics()
         self._factory = factory
@@ -51,14 +51,13 @@ class InferenceService:
 
     def start(self) -> None:
         s = self.settings
-        crop = self._crop or training_crop()
         if s.torch_threads:
             torch.set_num_threads(s.torch_threads)
         self.session: zenoh.Session = open_session(s)
         self.registry = ModelRegistry(self.metrics, warm_batch_sizes=(1, s.max_batch))
         self.batcher = MicroBatcher(self.registry, self.metrics, s.max_batch, s.max_wait_ms / 1e3, s.max_queue)
         self.publisher = PosePublisher(self.session, self.metrics)
-        self.estimator = Estimator(self.registry, self.batcher, crop, self.metrics, s.deadline_ms / 1e3,
+        self.estimator = Estimator(self.registry, self.batcher, self._crop, self.metrics, s.deadline_ms / 1e3,
                                    publish=self.publisher.publish, seed=s.seed)
         self.queryable = EstimateQueryable(self.session, self.estimator)
         self.reloader = AnnouncementReloader(self.session, s.announcements_key, self.registry, self._factory)

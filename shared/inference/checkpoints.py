@@ -18,7 +18,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load as load_safetensors
 
 from shared.inference.model import ModelFactory, ModelIdentity, PoseModel
-from shared.train.checkpoint import CHECKPOINTS_DIR, LATEST, MODEL_JSON, MODEL_WEIGHTS
+from shared.train.checkpoint import CHECKPOINTS_DIR, LATEST, MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE
 
 
 class ModelLoadError(ValueError):
@@ -101,6 +101,15 @@ def parse_model_json(text: bytes | str, origin: str) -> dict[str, Any]:
     return config
 
 
+def recorded_crop(path: Path) -> dict[str, Any]:
+    """The training run's crop parameters (``train_state.json``: ``config.sample.crop``), {} without them."""
+    try:
+        crop = json.loads((path / TRAIN_STATE).read_bytes())["config"]["sample"]["crop"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+    return crop if isinstance(crop, dict) else {}
+
+
 def load_checkpoint_model(path: Path, factory: ModelFactory) -> PoseModel:
     """Read, hash and build the checkpoint in directory ``path``."""
     if not _is_checkpoint(path):
@@ -108,5 +117,6 @@ def load_checkpoint_model(path: Path, factory: ModelFactory) -> PoseModel:
     weights = (path / MODEL_WEIGHTS).read_bytes()
     model_json = parse_model_json((path / MODEL_JSON).read_bytes(), str(path))
     sha256 = hashlib.sha256(weights).hexdigest()
-    identity = ModelIdentity(version=checkpoint_version(path, model_json, sha256), sha256=sha256, origin=str(path))
+    identity = ModelIdentity(version=checkpoint_version(path, model_json, sha256), sha256=sha256, origin=str(path),
+                             crop=recorded_crop(path))
     return build_model(weights, model_json, identity, factory)

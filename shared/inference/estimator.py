@@ -25,12 +25,14 @@ from shared.inference.batcher import BatchOutput, MicroBatcher
 from shared.inference.errors import DeadlineExceeded, NotReady
 from shared.inference.inputs import DecodedFrame
 from shared.inference.metrics import InferenceMetrics
+from shared.inference.model import ModelInfo
 from shared.inference.registry import ModelRegistry
 from shared.messages import ObjectPose, PoseEstimate, TimingMs, encode_pose_estimate, failed_object_pose, object_pose
 
-#: (depth_m (H, W) float32, K (3, 3), bbox_xyxy, n_points, rng) -> (n_points, 3) float32 camera-frame
-#: points of the object, or a short reason why there are none (e.g. too few valid depth pixels).
-CropFn = Callable[[np.ndarray, np.ndarray, tuple[float, float, float, float], int, np.random.Generator],
+#: (depth_m (H, W) float32, K (3, 3), bbox_xyxy, category, model, rng) -> (model.n_points, 3) float32
+#: camera-frame points of the object, or a short reason why there are none (e.g. too few valid depth
+#: pixels). ``model`` carries the point count and the crop parameters the model was trained with.
+CropFn = Callable[[np.ndarray, np.ndarray, tuple[float, float, float, float], str, ModelInfo, np.random.Generator],
                   "np.ndarray | str"]
 
 #: Receives every estimate with its encoded JSON (the zenoh pose publisher).
@@ -87,7 +89,7 @@ class Estimator:
             if problem is None and obj.category not in info.categories:
                 problem = f"model {info.version} was not trained on category {obj.category!r}"
             if problem is None:
-                result = self._crop(frame.depth_m, K, obj.bbox_xyxy, n, rng)
+                result = self._crop(frame.depth_m, K, obj.bbox_xyxy, obj.category, info, rng)
                 if isinstance(result, str):
                     problem = result
                 else:

@@ -14,8 +14,8 @@ CONVENTIONS
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -33,6 +33,7 @@ class ModelInfo:
     preset: str
     representation: str
     categories: tuple[str, ...]
+    crop: Mapping[str, Any] = field(default_factory=dict)  # crop parameters it was trained with, {} = defaults
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,7 @@ class ModelIdentity:
     version: str
     sha256: str
     origin: str
+    crop: Mapping[str, Any] = field(default_factory=dict)  # from the training run, when the checkpoint has it
 
 
 #: Builds a model from its checkpoint: (model JSON config, safetensors weights, identity) -> model.

@@ -22,10 +22,10 @@ from services.infer.service import InferenceService
 from services.infer.settings import InferSettings
 from shared.bench.serve import synthetic_scene
 from shared.bench.transport import free_tcp_port
-from shared.inference import CropFn, ModelFactory
+from shared.inference import ModelFactory
 from shared.inference.images import encode_color_png, encode_depth_png
 from shared.messages import REAL275_INTRINSICS
-from tests.shared.test_inference_support import tiny_crop, tiny_factory
+from tests.shared.test_inference_support import tiny_factory
 
 
 @dataclass
@@ -48,9 +48,9 @@ def infer_settings(tmp_path: Path, **overrides: Any) -> InferSettings:
 
 
 @contextmanager
-def running_server(settings: InferSettings, factory: ModelFactory = tiny_factory, crop: CropFn = tiny_crop,
+def running_server(settings: InferSettings, factory: ModelFactory = tiny_factory,
                    wait_ready: bool = True) -> Iterator[Running]:
-    service = InferenceService(settings, factory, crop)
+    service = InferenceService(settings, factory)
     service.start()
     server = uvicorn.Server(uvicorn.Config(create_app(service), host=settings.host, port=settings.port,
                                            log_level="warning", lifespan="off"))

@@ -1,9 +1,9 @@
-"""Test support for the inference tests: a real tiny torch model with FS-Net's interface, a crop
-with the shared/data signature, and checkpoints in the trainer's layout.
+"""Test support for the inference tests: a real tiny torch model with FS-Net's interface, and
+checkpoints of it in the trainer's layout.
 
-The network code (shared/model) and the per-object preprocessing (shared/data) are built by
-other issues; these stand-ins follow the same interfaces so the whole service is exercised
-for real (torch forward passes, safetensors files, zenoh, HTTP). They live in tests only.
+The network (shared/model) is built by another issue; this stand-in follows its interface
+(``model(points, category)`` -> rotation, translation_m, size_m) so the whole service is exercised
+for real (torch forward passes, safetensors files, the training crop, zenoh, HTTP). Tests only.
 """
 
 from __future__ import annotations
@@ -15,14 +15,11 @@ import numpy as np
 import torch
 
 from shared.categories import CATEGORIES, MEAN_SIZE_M
-from shared.geometry.boxes import bbox_pixel_slices
-from shared.geometry.camera import depth_to_points
 from shared.geometry.rotations import is_rotation_matrix
 from shared.inference import ModelIdentity, ModelInfo, TorchPoseModel
 from shared.train.checkpoint import save_checkpoint
 
 N_POINTS = 64
-MIN_POINTS = 16
 
 
 class TinyOutput(NamedTuple):
@@ -66,21 +63,9 @@ def tiny_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], i
     module = TinyPoseNet(**model_json["tiny"])
     module.load_state_dict(weights)
     info = ModelInfo(identity.version, identity.sha256, identity.origin, int(model_json["n_points"]),
-                     model_json["preset"], model_json["representation"], tuple(model_json["categories"]))
+                     model_json["preset"], model_json["representation"], tuple(model_json["categories"]),
+                     identity.crop)
     return TorchPoseModel(module, info)
-
-
-def tiny_crop(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, float, float, float], n_points: int,
-              rng: np.random.Generator) -> np.ndarray | str:
-    """Back-project the valid depth pixels in the box and sample ``n_points`` of them (a :data:`CropFn`)."""
-    rows, cols = bbox_pixel_slices(bbox_xyxy, *depth_m.shape)
-    mask = np.zeros(depth_m.shape, dtype=bool)
-    mask[rows, cols] = True
-    points, _ = depth_to_points(depth_m, K, mask)
-    if len(points) < MIN_POINTS:
-        return f"too few valid depth points in the box ({len(points)} < {MIN_POINTS})"
-    idx = rng.choice(len(points), size=n_points, replace=len(points) < n_points)
-    return points[idx].astype(np.float32)
 
 
 def write_checkpoint(run_dir: Path, step: int, seed: int, hidden: int = 32, n_points: int = N_POINTS) -> Path:
@@ -100,12 +85,3 @@ def test_tiny_model_follows_the_fsnet_interface(tmp_path):
     assert out.rotation.shape == (4, 3, 3) and all(is_rotation_matrix(R) for R in out.rotation)
     np.testing.assert_allclose(out.translation_m, points.mean(axis=1), atol=0.011)
     assert np.all(out.size_m > 0)
-
-
-def test_tiny_crop_samples_points_inside_the_box():
-    K = np.array([[500.0, 0, 32], [0, 500.0, 24], [0, 0, 1]])
-    depth = np.zeros((48, 64), np.float32)
-    depth[10:20, 30:40] = 0.5
-    points = tiny_crop(depth, K, (30, 10, 40, 20), 32, np.random.default_rng(0))
-    assert points.shape == (32, 3) and np.all(points[:, 2] == 0.5)
-    assert "too few" in tiny_crop(depth, K, (0, 0, 5, 5), 32, np.random.default_rng(0))

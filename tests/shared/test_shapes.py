@@ -24,7 +24,7 @@ from shared.shapes.can import can_profile, sample_can_params
 from shared.shapes.mug import sample_mug_params
 from shared.shapes.vessel import vessel_profile
 
-SEEDS = range(24)
+SEEDS = range(40)
 
 #: Extents (x, y, z) of real objects of each category, metres: a wide band around what shops sell.
 REALISTIC_SIZE_M = {

@@ -11,6 +11,7 @@ import typer
 from services.errors import fail, settings_or_exit
 from services.infer import cli as infer_cli
 from services.render import cli as render_cli
+from services.train import cli as train_cli
 from shared.transport.options import ZenohConnectOpt, ZenohListenOpt, zenoh_overrides
 from shared.transport.settings import ZenohSettings
 
@@ -20,6 +21,7 @@ bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: print figures, -
 app.add_typer(bench_app, name="bench")
 
 app.command("render")(render_cli.render)
+app.command("train")(train_cli.train)
 app.command("dataset")(render_cli.dataset)
 bench_app.command("render")(render_cli.bench_render)
 app.command("serve")(infer_cli.serve)
@@ -33,12 +35,6 @@ JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the fig
 def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="debug logging")] = False) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-
-
-@app.command()
-def train() -> None:
-    """Train FS-Net on frames from zenoh and/or a BOP dataset."""
-    raise fail("fsnet train is not built yet (issue #4)", code=3)
 
 
 @app.command("eval")

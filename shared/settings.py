@@ -33,9 +33,10 @@ def load_settings(cls: type[S], **overrides: Any) -> S:
     except ValidationError as e:
         lines = []
         for err in e.errors():
-            field = str(err["loc"][0]) if err["loc"] else "(settings)"
-            env = f"FSNET_{field.upper()}"
-            value = err.get("input")
             msg = err["msg"].removeprefix("Value error, ")
-            lines.append(f"invalid setting {field} ({env}) = {value!r}: {msg}")
+            if not err["loc"]:  # a rule across several settings
+                lines.append(f"invalid settings: {msg}")
+                continue
+            field = str(err["loc"][0])
+            lines.append(f"invalid setting {field} (FSNET_{field.upper()}) = {err.get('input')!r}: {msg}")
         raise SettingsError("; ".join(lines)) from None

@@ -1,0 +1,76 @@
+"""Settings of the training service (``FSNET_*`` variables, ``fsnet train`` flags)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator, model_validator
+from pydantic_settings import NoDecode
+
+from shared.messages.keys import check_key_chunk
+from shared.transport.settings import ZenohSettings
+
+
+class TrainSettings(ZenohSettings):
+    preset: Literal["cpu", "paper"] = Field(default="cpu", description="network preset")
+    out: Path = Field(default=Path("runs/train"), description="run folder: checkpoints, metrics, plots")
+    data: Annotated[list[Path], NoDecode] = Field(default_factory=list,
+                                                  description="BOP dataset folders to train on")
+    val_data: Path | None = Field(default=None, description="BOP dataset folder for periodic validation")
+    subscribe: str | None = Field(default=None, description="zenoh key of live frames, e.g. fsnet/frames/**")
+    steps: int = Field(default=1000, ge=1)
+    batch_size: int | None = Field(default=None, ge=1, description="objects per step (default: the preset's)")
+    lr: float | None = Field(default=None, gt=0, le=1.0)
+    lr_decay_every: int | None = Field(default=None, ge=1)
+    device: str = Field(default="auto", description="auto, cpu, cuda or cuda:N")
+    bf16: bool = False
+    seed: int = Field(default=0, ge=0)
+    resume: bool = Field(default=False, description="continue the run in --out from its last checkpoint")
+    init_from: Path | None = Field(default=None, description="start from this checkpoint's weights")
+    checkpoint_every: int = Field(default=500, ge=1)
+    keep_last: int = Field(default=3, ge=1)
+    val_every: int = Field(default=0, ge=0)
+    replay_frames: int = Field(default=256, ge=1, description="frames held for a live stream")
+    stream_timeout_s: float = Field(default=60.0, gt=0)
+    model_name: str = Field(default="fsnet", description="announced on fsnet/models/<name>")
+
+    @field_validator("data", mode="before")
+    @classmethod
+    def _split(cls, value: object) -> object:
+        if isinstance(value, str):
+            return [Path(p.strip()) for p in value.split(",") if p.strip()]
+        return value
+
+    @field_validator("data")
+    @classmethod
+    def _datasets_exist(cls, value: list[Path]) -> list[Path]:
+        for path in value:
+            if not path.is_dir():
+                raise ValueError(f"dataset folder {str(path)!r} does not exist")
+        return value
+
+    @field_validator("val_data", "init_from")
+    @classmethod
+    def _exists(cls, value: Path | None) -> Path | None:
+        if value is not None and not value.exists():
+            raise ValueError(f"{str(value)!r} does not exist")
+        return value
+
+    @field_validator("model_name")
+    @classmethod
+    def _key_chunk(cls, value: str) -> str:
+        return check_key_chunk(value, "model name")
+
+    @field_validator("device")
+    @classmethod
+    def _device(cls, value: str) -> str:
+        if value != "auto" and not (value == "cpu" or value.startswith("cuda")):
+            raise ValueError(f"device {value!r}: use auto, cpu, cuda or cuda:N")
+        return value
+
+    @model_validator(mode="after")
+    def _has_a_source(self) -> TrainSettings:
+        if not self.data and self.subscribe is None and not (self.zenoh_connect or self.zenoh_listen):
+            raise ValueError("no training data: give --data DIR and/or --subscribe KEYEXPR with --zenoh-connect")
+        return self

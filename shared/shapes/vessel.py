@@ -84,16 +84,14 @@ def vessel_profile(p: VesselParams, wall_points: int = 14) -> VesselProfile:
         rim = np.empty((0, 2))
 
     lift = p.foot_height_m
-    foot = np.empty((0, 2))
+    underside = outer
     if lift > 0.0:
         r_fo, r_fi = p.foot_outer_radius_m, p.foot_outer_radius_m - p.foot_width_m
         # A slight bevel on both sides of the ring, as on thrown pottery.
         bevel = 0.25 * min(p.foot_width_m, lift)
         foot = np.array([[0.0, 0.0], [r_fi, 0.0], [r_fi + bevel, -lift], [r_fo - bevel, -lift], [r_fo, 0.0]])
-        outer = outer[outer[:, 0] > r_fo]
-    profile = np.concatenate([foot if lift > 0.0 else outer[:1], outer if lift > 0.0 else outer[1:],
-                              rim, inner[::-1]])
-    profile = profile + [0.0, lift]
+        underside = np.concatenate([foot, outer[outer[:, 0] > r_fo]])
+    profile = np.concatenate([underside, rim, inner[::-1]]) + [0.0, lift]
     return VesselProfile(profile, outer + [0.0, lift], inner + [0.0, lift])
 
 

@@ -3,7 +3,12 @@
 See docs/data-pipeline.md for the equations and shared/augment/pipeline.py for the order.
 """
 
-from shared.augment.cage import CageDeformation, DeformConfig, apply_cage_deformation, sample_cage_deformations
+from shared.augment.cage import (
+    CageDeformation,
+    DeformConfig,
+    apply_cage_deformation,
+    sample_cage_deformations,
+)
 from shared.augment.cage_rules import DEFAULT_CAGE_RULES, CageRule, CageRuleTables, rule_tables
 from shared.augment.frames import points_cam_to_obj, points_obj_to_cam
 from shared.augment.pipeline import REQUIRED_KEYS, AugmentConfig, BatchAugmenter

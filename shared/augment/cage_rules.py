@@ -56,7 +56,8 @@ class CageRule:
     def __post_init__(self) -> None:
         for axis, (low, high) in zip("xyz", self.scale_range, strict=True):
             if not 0 < low <= high:
-                raise ValueError(f"CageRule.scale_range[{axis}] must satisfy 0 < low <= high, got {(low, high)}")
+                raise ValueError(f"CageRule.scale_range[{axis}] must satisfy 0 < low <= high, "
+                                 f"got {(low, high)}")
         if len(self.face_move) != 6 or any(not 0 <= m for m in self.face_move):
             raise ValueError(f"CageRule.face_move must be 6 values >= 0, got {self.face_move}")
         for axis in range(3):
@@ -65,12 +66,15 @@ class CageRule:
                 raise ValueError(f"CageRule.face_move on axis {'xyz'[axis]} could collapse the box: "
                                  f"{self.face_move[2 * axis:2 * axis + 2]} vs scale {self.scale_range[axis]}")
         if len(self.mid_plane_move) != 3 or any(not 0 <= m < 0.5 for m in self.mid_plane_move):
-            raise ValueError(f"CageRule.mid_plane_move must be 3 values in [0, 0.5), got {self.mid_plane_move}")
+            raise ValueError(f"CageRule.mid_plane_move must be 3 values in [0, 0.5), "
+                             f"got {self.mid_plane_move}")
         if not 0 < self.taper_min <= 1:
             raise ValueError(f"CageRule.taper_min must be in (0, 1], got {self.taper_min}")
-        if self.tie_xz and (self.scale_range[0] != self.scale_range[2] or any(self.face_move[i] for i in (0, 1, 4, 5))
-                            or self.mid_plane_move[0] or self.mid_plane_move[2]):
-            raise ValueError("CageRule.tie_xz needs equal x and z scale ranges and no x/z face or mid-plane moves")
+        moves_x_or_z = any(self.face_move[i] for i in (0, 1, 4, 5)) or self.mid_plane_move[0] \
+            or self.mid_plane_move[2]
+        if self.tie_xz and (self.scale_range[0] != self.scale_range[2] or moves_x_or_z):
+            raise ValueError("CageRule.tie_xz needs equal x and z scale ranges and no x/z face or "
+                             "mid-plane moves")
 
 
 _Y_FACES = (0.0, 0.0, 0.05, 0.05, 0.0, 0.0)
@@ -81,7 +85,8 @@ DEFAULT_CAGE_RULES: Mapping[str, CageRule] = MappingProxyType({
     "bottle": CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.15, 0.0)),
     "bowl": CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.1, 0.0),
                      taper_ends=(True, False), taper_min=0.7),
-    "camera": CageRule(scale_range=((0.85, 1.15),) * 3, face_move=(0.05,) * 6, mid_plane_move=(0.0, 0.0, 0.1)),
+    "camera": CageRule(scale_range=((0.85, 1.15),) * 3, face_move=(0.05,) * 6,
+                       mid_plane_move=(0.0, 0.0, 0.1)),
     "can": CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.1, 0.0),
                     taper_ends=(True, True), taper_min=0.85),
     "laptop": CageRule(face_move=(0.05,) * 6, mid_plane_move=(0.0, 0.1, 0.0)),

@@ -64,10 +64,10 @@ class BatchAugmenter:
                                                tables=self._rule_tables(points.device, dtype))
         points, translation, size = apply_cage_deformation(points, batch["seg"], rotation, translation, size,
                                                            deformation)
-        delta_rotation, delta_translation = sample_rigid_perturbations(points.shape[0], self.config.rigid,
-                                                                       generator, dtype)
-        points, rotation, translation = apply_rigid_perturbation(points, rotation, translation, delta_rotation,
-                                                                 delta_translation, self.config.rigid.pivot)
+        rigid = self.config.rigid
+        delta_R, delta_t = sample_rigid_perturbations(points.shape[0], rigid, generator, dtype)
+        points, rotation, translation = apply_rigid_perturbation(points, rotation, translation, delta_R,
+                                                                 delta_t, rigid.pivot)
         points = jitter_points(points, self.config.jitter, generator)
         return {**batch, "points": points, "rotation": rotation, "translation_m": translation, "size_m": size}
 

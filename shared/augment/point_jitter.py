@@ -25,7 +25,8 @@ class PointJitterConfig:
 
     def __post_init__(self) -> None:
         if self.sigma_m < 0 or self.clip_m < 0:
-            raise ValueError(f"PointJitterConfig sigma_m and clip_m must be >= 0, got {self.sigma_m}, {self.clip_m}")
+            raise ValueError(f"PointJitterConfig sigma_m and clip_m must be >= 0, "
+                             f"got {self.sigma_m}, {self.clip_m}")
 
 
 def jitter_points(points_cam_m: torch.Tensor, config: PointJitterConfig, generator: torch.Generator

@@ -42,7 +42,8 @@ class RigidPerturbConfig:
         if not 0 <= self.probability <= 1:
             raise ValueError(f"RigidPerturbConfig.probability must be in [0, 1], got {self.probability}")
         if not 0 <= self.max_angle_deg <= 180:
-            raise ValueError(f"RigidPerturbConfig.max_angle_deg must be in [0, 180], got {self.max_angle_deg}")
+            raise ValueError(f"RigidPerturbConfig.max_angle_deg must be in [0, 180], "
+                             f"got {self.max_angle_deg}")
         if len(self.max_shift_m) != 3 or any(s < 0 for s in self.max_shift_m):
             raise ValueError(f"RigidPerturbConfig.max_shift_m must be 3 values >= 0, got {self.max_shift_m}")
         if self.pivot not in ("camera", "object"):
@@ -59,7 +60,8 @@ def sample_rigid_perturbations(batch: int, config: RigidPerturbConfig, generator
     angle = math.radians(config.max_angle_deg) * uniform[:, 0:1] * applied
     axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     # Python-scalar factors per column: no host-to-device copy on CUDA.
-    shift = torch.stack([(2 * uniform[:, 1 + i] - 1) * config.max_shift_m[i] for i in range(3)], dim=-1) * applied
+    shift = torch.stack([(2 * uniform[:, 1 + i] - 1) * config.max_shift_m[i] for i in range(3)], dim=-1)
+    shift = shift * applied
     return axis_angle_to_matrix(axis * angle), shift
 
 

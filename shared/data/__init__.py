@@ -14,6 +14,7 @@ from shared.data.crop import (
     window_radius_m,
     windowed_points,
 )
+from shared.data.prefetch import BatchPrefetcher
 from shared.data.relabel import box_labels, mask_labels
 from shared.data.replay import EmptyReplayBufferError, ReplayBuffer, ReplayStarvedError, ReplayStats
 from shared.data.samples import (
@@ -27,8 +28,9 @@ from shared.data.samples import (
 from shared.data.skips import SkipReason
 
 __all__ = [
-    "BATCH_KEYS", "BoxJitterConfig", "CropConfig", "EmptyReplayBufferError", "ObjectPoints", "ObjectSample",
-    "ReplayBuffer", "ReplayStarvedError", "ReplayStats", "SampleConfig", "SkipReason", "WindowedPoints",
-    "box_labels", "collate", "crop_object", "eligibility", "eligible_objects", "jitter_bbox", "mask_labels",
-    "object_points", "object_sample", "samples_from_frame", "window_radius_m", "windowed_points",
+    "BATCH_KEYS", "BatchPrefetcher", "BoxJitterConfig", "CropConfig", "EmptyReplayBufferError",
+    "ObjectPoints", "ObjectSample", "ReplayBuffer", "ReplayStarvedError", "ReplayStats", "SampleConfig",
+    "SkipReason", "WindowedPoints", "box_labels", "collate", "crop_object", "eligibility", "eligible_objects",
+    "jitter_bbox", "mask_labels", "object_points", "object_sample", "samples_from_frame", "window_radius_m",
+    "windowed_points",
 ]

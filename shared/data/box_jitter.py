@@ -33,7 +33,8 @@ class BoxJitterConfig:
             raise ValueError(f"BoxJitterConfig.shift_fraction must be in [0, 0.5), got {self.shift_fraction}")
         low, high = self.scale_range
         if not 0 < low <= high:
-            raise ValueError(f"BoxJitterConfig.scale_range must satisfy 0 < low <= high, got {self.scale_range}")
+            raise ValueError(f"BoxJitterConfig.scale_range must satisfy 0 < low <= high, "
+                             f"got {self.scale_range}")
 
 
 def jitter_bbox(bbox_xyxy: tuple[float, float, float, float], config: BoxJitterConfig,

@@ -154,7 +154,8 @@ def object_points(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, fl
     # Sample pixels first: back-projecting only the chosen ones gives the same points, for less work.
     pixels = window.pixels_vu[_sample_indices(n_valid, n_points, rng)]
     return ObjectPoints(points_cam_m=_backproject(depth_m, K, pixels).astype(np.float32), pixels_vu=pixels,
-                        n_valid=n_valid, centre_cam_m=window.centre_cam_m, window_radius_m=window.window_radius_m)
+                        n_valid=n_valid, centre_cam_m=window.centre_cam_m,
+                        window_radius_m=window.window_radius_m)
 
 
 def windowed_points(depth_m: np.ndarray, K: np.ndarray, bbox_xyxy: tuple[float, float, float, float], *,

@@ -198,7 +198,8 @@ class ReplayBuffer:
     def _draw(self, rng: np.random.Generator) -> tuple[Frame, int]:
         with self._lock:
             if self._size == 0:
-                raise EmptyReplayBufferError("the replay buffer holds no frame yet; call wait_for_frames first")
+                raise EmptyReplayBufferError("the replay buffer holds no frame yet; "
+                                             "call wait_for_frames first")
             oldest = (self._head - self._size) % self._capacity
             entry = self._slots[(oldest + int(rng.integers(self._size))) % self._capacity]
             assert entry is not None  # every slot from oldest to head is filled

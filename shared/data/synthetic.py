@@ -57,9 +57,9 @@ def render_boxes(intrinsics: Intrinsics, boxes: Sequence[BoxObject], plane: tupl
     Returns:
         A frame with float32 depth (0 where no surface), uint8 mask and one annotation per box.
     """
-    rays = np.concatenate([(pixel_grid(intrinsics.height, intrinsics.width) - (intrinsics.cx, intrinsics.cy))
-                           / (intrinsics.fx, intrinsics.fy), np.ones((intrinsics.height, intrinsics.width, 1))],
-                          axis=-1)
+    shape = (intrinsics.height, intrinsics.width)
+    ray_xy = (pixel_grid(*shape) - (intrinsics.cx, intrinsics.cy)) / (intrinsics.fx, intrinsics.fy)
+    rays = np.concatenate([ray_xy, np.ones(shape + (1,))], axis=-1)
     hits = [_ray_box_depth(rays, box) for box in boxes]
     if plane is not None:
         hits.append(_ray_plane_depth(rays, *plane))
@@ -107,7 +107,8 @@ def table_scene(intrinsics: Intrinsics, rng: np.random.Generator, n_objects: int
         radius = 0.0 if n_objects == 1 else 0.12 + 0.04 * n_objects
         centre_world = np.array([radius * np.cos(angle), size[1] / 2, radius * np.sin(angle)])
         yaw = rng.uniform(-np.pi, np.pi)
-        R_world_from_obj = np.array([[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]])
+        cos, sin = np.cos(yaw), np.sin(yaw)
+        R_world_from_obj = np.array([[cos, 0, sin], [0, 1, 0], [-sin, 0, cos]])
         boxes.append(BoxObject(category=category, size_m=size, rotation=R_cam_from_world @ R_world_from_obj,
                                translation_m=R_cam_from_world @ centre_world + t_cam_from_world))
     # The table y_w = 0 in camera coordinates: normal R e_y, offset n . t.

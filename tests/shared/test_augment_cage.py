@@ -84,8 +84,8 @@ def deform(batch: dict[str, torch.Tensor], seed: int, config: DeformConfig = ALW
     return deformation, points, translation, size
 
 
-def assert_tight_box(points: torch.Tensor, seg: torch.Tensor, rotation: torch.Tensor, translation: torch.Tensor,
-                     size: torch.Tensor, atol: float = 1e-9) -> None:
+def assert_tight_box(points: torch.Tensor, seg: torch.Tensor, rotation: torch.Tensor,
+                     translation: torch.Tensor, size: torch.Tensor, atol: float = 1e-9) -> None:
     """The object points' tight box in the label's object frame is exactly [-size/2, size/2]."""
     obj = points_cam_to_obj(points, rotation, translation)
     inf = torch.tensor(float("inf"), dtype=obj.dtype, device=obj.device)
@@ -161,7 +161,8 @@ def test_moving_one_face_moves_the_box_centre_and_the_translation_label():
                                                        batch["translation_m"], batch["size_m"], moved)
     s = batch["size_m"][0]
     torch.testing.assert_close(size[0], s * torch.tensor([1.0, 1.0, 1.2], dtype=torch.float64))
-    expected_t = batch["translation_m"][0] + batch["rotation"][0] @ torch.stack([s[0] * 0, s[1] * 0, 0.1 * s[2]])
+    centre_shift = torch.stack([s[0] * 0, s[1] * 0, 0.1 * s[2]])
+    expected_t = batch["translation_m"][0] + batch["rotation"][0] @ centre_shift
     torch.testing.assert_close(translation[0], expected_t)
     assert_tight_box(points, batch["seg"], batch["rotation"], translation, size)
 

@@ -1,4 +1,4 @@
-"""Rigid perturbation, point jitter and the whole online augmentation: labels stay consistent with the points."""
+"""Rigid perturbation, point jitter and the whole online augmentation: labels stay consistent with points."""
 
 from __future__ import annotations
 
@@ -46,9 +46,10 @@ def test_perturbed_labels_map_object_points_onto_the_perturbed_points(pivot):
     points, rotation, translation = apply_rigid_perturbation(batch["points"], batch["rotation"],
                                                              batch["translation_m"], delta_R, delta_t, pivot)
     # Every point of the crop (object and background) obeys the new labels: R' p_obj + t' = p'.
-    torch.testing.assert_close(points_obj_to_cam(points_obj, rotation, translation), points, atol=1e-12, rtol=0)
-    torch.testing.assert_close(rotation.transpose(1, 2) @ rotation, torch.eye(3, dtype=torch.float64).expand(36, 3, 3),
+    torch.testing.assert_close(points_obj_to_cam(points_obj, rotation, translation), points,
                                atol=1e-12, rtol=0)
+    eye = torch.eye(3, dtype=torch.float64).expand(36, 3, 3)
+    torch.testing.assert_close(rotation.transpose(1, 2) @ rotation, eye, atol=1e-12, rtol=0)
     assert torch.allclose(torch.linalg.det(rotation), torch.ones(36, dtype=torch.float64))
     if pivot == "camera":
         expected = batch["points"] @ delta_R.transpose(1, 2) + delta_t[:, None]
@@ -60,7 +61,8 @@ def test_perturbed_labels_map_object_points_onto_the_perturbed_points(pivot):
 
 def test_perturbations_stay_within_their_ranges():
     config = RigidPerturbConfig(max_angle_deg=15.0, max_shift_m=(0.02, 0.03, 0.05))
-    delta_R, delta_t = sample_rigid_perturbations(4000, config, torch.Generator().manual_seed(2), torch.float64)
+    generator = torch.Generator().manual_seed(2)
+    delta_R, delta_t = sample_rigid_perturbations(4000, config, generator, torch.float64)
     angle = geodesic_angle_deg(np.eye(3), delta_R.numpy())
     assert angle.max() <= 15.0 + 1e-9 and angle.max() > 14.5
     assert bool((delta_t.abs() <= torch.tensor([0.02, 0.03, 0.05], dtype=torch.float64)).all())
@@ -82,7 +84,8 @@ def test_axis_angle_matches_the_numpy_geometry():
 
 def test_point_jitter_is_gaussian_and_clipped():
     points = torch.zeros(4, 20000, 3, dtype=torch.float64)
-    jittered = jitter_points(points, PointJitterConfig(sigma_m=0.001, clip_m=0.003), torch.Generator().manual_seed(4))
+    config = PointJitterConfig(sigma_m=0.001, clip_m=0.003)
+    jittered = jitter_points(points, config, torch.Generator().manual_seed(4))
     assert jittered.abs().max() <= 0.003
     assert abs(float(jittered.std()) - 0.001) < 0.00005  # 240000 draws, clip at 3 sigma shrinks std 1.5 %
 
@@ -147,6 +150,7 @@ def test_augmentation_on_cuda_keeps_exact_labels():
     augment = BatchAugmenter(AugmentConfig(deform=DeformConfig(probability=1.0), jitter=NO_JITTER))
     out = augment(batch, torch.Generator(device="cuda").manual_seed(0))
     assert out["points"].is_cuda and out["size_m"].is_cuda
-    assert_tight_box(out["points"], out["seg"], out["rotation"], out["translation_m"], out["size_m"], atol=1e-5)
+    assert_tight_box(out["points"], out["seg"], out["rotation"], out["translation_m"], out["size_m"],
+                     atol=1e-5)
     with pytest.raises(ValueError, match="generator"):
         augment(batch, torch.Generator())

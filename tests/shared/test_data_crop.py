@@ -133,8 +133,8 @@ def test_clear_skip_reasons():
     ({"K": np.eye(4)}, "K"),
 ])
 def test_bad_input_names_the_input(kwargs, match):
-    args = {"depth_m": plane_depth(), "K": K, "bbox_xyxy": BOX, "n_points": 10, "rng": np.random.default_rng(0),
-            "window_radius_m": 1.0, "min_points": 1} | kwargs
+    args = {"depth_m": plane_depth(), "K": K, "bbox_xyxy": BOX, "n_points": 10,
+            "rng": np.random.default_rng(0), "window_radius_m": 1.0, "min_points": 1} | kwargs
     with pytest.raises(ValueError, match=match):
         object_points(**args)
 
@@ -143,8 +143,8 @@ def test_crop_object_uses_the_category_window_and_config():
     depth = plane_depth()
     config = CropConfig(n_points=64, min_points=8, radius_scale=0.5)
     result = crop_object(depth, K, BOX, "mug", config, np.random.default_rng(0))
-    direct = object_points(depth, K, BOX, 64, np.random.default_rng(0), window_radius_m=window_radius_m("mug", 0.5),
-                           min_points=8)
+    direct = object_points(depth, K, BOX, 64, np.random.default_rng(0),
+                           window_radius_m=window_radius_m("mug", 0.5), min_points=8)
     assert result.window_radius_m == pytest.approx(0.5 * np.linalg.norm([0.146, 0.083, 0.114]))
     np.testing.assert_array_equal(result.points_cam_m, direct.points_cam_m)
     with pytest.raises(ValueError, match="n_points"):

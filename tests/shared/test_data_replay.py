@@ -6,8 +6,10 @@ import threading
 
 import numpy as np
 import pytest
+import torch
 
 from shared.data import (
+    BatchPrefetcher,
     EmptyReplayBufferError,
     ObjectSample,
     ReplayBuffer,
@@ -25,12 +27,14 @@ GUARD_S = 30.0  # liveness guard only: a correct buffer finishes in milliseconds
 
 
 def tiny_frame(seq: int, visible_pixels: int = 64) -> Frame:
-    annotation = ObjectAnnotation(instance_id=1, category="can", mesh_id="test/can", rotation=np.eye(3).tolist(),
-                                  translation_m=[0.0, 0.0, 1.0], size_m=[0.07, 0.15, 0.07],
+    annotation = ObjectAnnotation(instance_id=1, category="can", mesh_id="test/can",
+                                  rotation=np.eye(3).tolist(), translation_m=[0.0, 0.0, 1.0],
+                                  size_m=[0.07, 0.15, 0.07],
                                   bbox_xyxy=[0.0, 0.0, 8.0, 8.0], visible_fraction=1.0,
                                   visible_pixels=visible_pixels)
     meta = FrameMeta(source_id="test", seq=seq, stamp_ns=0, intrinsics=TINY, objects=[annotation])
-    return make_frame(meta, np.zeros((8, 8, 3), np.uint8), np.ones((8, 8), np.float32), np.ones((8, 8), np.uint8))
+    return make_frame(meta, np.zeros((8, 8, 3), np.uint8), np.ones((8, 8), np.float32),
+                      np.ones((8, 8), np.uint8))
 
 
 def seq_of(frame: Frame, object_index: int, rng: np.random.Generator) -> int:
@@ -155,3 +159,19 @@ def test_default_extraction_gives_training_samples_deterministically():
     a, b = collate(batches[0]), collate(batches[1])
     assert all(bool((a[k] == b[k]).all()) for k in a)
     assert a["points"].shape == (6, SampleConfig().crop.n_points, 3)
+
+
+def test_prefetcher_delivers_the_batches_of_its_seed_and_forwards_errors():
+    camera = Intrinsics(fx=295.5, fy=295.08, cx=161.26, cy=122.06, width=320, height=240)
+    buffer = ReplayBuffer(8, SampleConfig())
+    for seed in range(2):
+        buffer.add(table_scene(camera, np.random.default_rng(seed), n_objects=3, seq=seed))
+    with BatchPrefetcher(buffer, 4, np.random.default_rng(9), depth=2) as batches:
+        prefetched = [batches.next(timeout_s=GUARD_S) for _ in range(3)]
+    rng = np.random.default_rng(9)
+    direct = [collate(buffer.sample(4, rng)) for _ in range(3)]
+    for a, b in zip(prefetched, direct, strict=True):
+        assert all(torch.equal(a[k], b[k]) for k in a)
+    with BatchPrefetcher(ReplayBuffer(2), 4, np.random.default_rng(0)) as batches:
+        with pytest.raises(EmptyReplayBufferError):
+            batches.next(timeout_s=GUARD_S)

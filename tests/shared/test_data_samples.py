@@ -1,4 +1,4 @@
-"""Training samples: box jitter, fast point-wise relabelling against mask labels, train = inference path, collate."""
+"""Training samples: box jitter, point-wise relabelling vs mask labels, train = inference path, collate."""
 
 from __future__ import annotations
 
@@ -139,7 +139,8 @@ def test_skips_are_counted_by_reason(frames):
     objects[1] = objects[1].model_copy(update={"visible_pixels": 3})
     # A box over bare table: a crop, but none of its points is on the object.
     objects[2] = objects[2].model_copy(update={"bbox_xyxy": [0.0, 230.0, 40.0, 240.0]})
-    edited = make_frame(frame.meta.model_copy(update={"objects": objects}), frame.rgb, frame.depth, frame.mask)
+    meta = frame.meta.model_copy(update={"objects": objects})
+    edited = make_frame(meta, frame.rgb, frame.depth, frame.mask)
     skips: Counter[str] = Counter()
     samples = samples_from_frame(edited, SampleConfig(jitter=BoxJitterConfig(0.0, (1.0, 1.0))),
                                  np.random.default_rng(0), skips)
@@ -151,7 +152,8 @@ def test_uint16_depth_gives_the_same_crop_up_to_quantisation(frames):
     frame = frames[3]
     scale = 0.0001
     depth_u16 = np.round(frame.depth_m / scale).astype(np.uint16)
-    quantised = make_frame(frame.meta.model_copy(update={"depth_scale_m": scale}), frame.rgb, depth_u16, frame.mask)
+    meta = frame.meta.model_copy(update={"depth_scale_m": scale})
+    quantised = make_frame(meta, frame.rgb, depth_u16, frame.mask)
     annotation = frame.meta.objects[0]
     a = object_sample(frame, annotation, CONFIG, np.random.default_rng(2))
     b = object_sample(quantised, annotation, CONFIG, np.random.default_rng(2))

@@ -44,9 +44,32 @@ def evaluate() -> None:
 
 
 @app.command()
-def up() -> None:
-    """Run the whole pipeline locally: zenoh router, render workers, trainer, inference."""
-    raise fail("fsnet up is not built yet (issue #8)", code=3)
+def up(
+    zenoh_listen: Annotated[str, typer.Option(help="endpoint of the zenoh router")] = "tcp/127.0.0.1:7447",
+    workers: Annotated[int, typer.Option(min=1, max=16, help="render workers")] = 2,
+    fps: Annotated[float, typer.Option(min=0.1, help="frames per second per render worker")] = 2.0,
+    run: Annotated[Path, typer.Option(help="run folder of the trainer")] = Path("runs/up"),
+    preset: Annotated[str, typer.Option(help="network preset: cpu or paper")] = "cpu",
+    steps: Annotated[int | None, typer.Option(min=1, help="train this many more steps, then stop")] = None,
+    minutes: Annotated[float | None, typer.Option(min=0.1, help="stop after this many minutes")] = None,
+    host: Annotated[str, typer.Option(help="address of the inference service")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=1, max=65535, help="port of the inference service")] = 8000,
+    from_scratch: Annotated[bool, typer.Option(help="train from random weights, not the default model")] = False,
+    checkpoint_every: Annotated[int, typer.Option(min=1, help="trainer steps between checkpoints")] = 50,
+    seed: Annotated[int, typer.Option(min=0, help="master seed of the render workers and the trainer")] = 0,
+) -> None:
+    """Run the whole pipeline locally: zenoh router, render workers, trainer and inference service."""
+    from services.up import UpPlan, run_up
+    from shared.transport.settings import check_endpoint
+
+    try:
+        check_endpoint(zenoh_listen)
+    except ValueError as e:
+        raise fail(f"--zenoh-listen: {e}") from None
+    plan = UpPlan(zenoh_endpoint=zenoh_listen, workers=workers, fps=fps, run_dir=run, preset=preset, steps=steps,
+                  minutes=minutes, host=host, port=port, from_scratch=from_scratch,
+                  checkpoint_every=checkpoint_every, seed=seed)
+    raise typer.Exit(run_up(plan, echo=typer.echo))
 
 
 @app.command()

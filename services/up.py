@@ -1,0 +1,167 @@
+"""``fsnet up``: the whole pipeline on this machine, as child processes, the same topology as docker compose.
+
+    router (zenoh, tcp/127.0.0.1:7447) <- render-0..N-1 (frames) -> train (checkpoints, announcements)
+                                        -> serve (HTTP :8000, streaming inference, poses)
+
+Like cli.py this module is composition, not a service: it knows every service's command line and
+imports none of them. Children run under shared.pipeline.supervisor (none outlives ``fsnet up``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from shared.messages.frame import Frame, decode_frame
+from shared.messages.keys import FRAMES_ALL, MODELS_ALL, POSES_ALL
+from shared.messages.model import decode_model_announcement
+from shared.messages.pose import decode_pose_estimate
+from shared.pipeline.signals import stop_event_on_signals
+from shared.pipeline.status import PipelineStatus
+from shared.pipeline.supervisor import Supervisor
+from shared.train.checkpoint import TRAIN_STATE, latest_checkpoint
+from shared.transport.session import open_session
+from shared.transport.settings import ZenohSettings
+from shared.transport.subscribers import DecodingSubscriber
+
+log = logging.getLogger(__name__)
+
+DEFAULT_MODEL_DIR = Path("models/default")
+MAX_RESTARTS = 3
+
+
+@dataclass(frozen=True)
+class UpPlan:
+    """What ``fsnet up`` starts; :func:`child_commands` turns it into command lines."""
+
+    zenoh_endpoint: str = "tcp/127.0.0.1:7447"
+    workers: int = 2
+    fps: float = 2.0
+    run_dir: Path = Path("runs/up")
+    preset: str = "cpu"
+    steps: int | None = None  # more steps to train; None: until stopped
+    minutes: float | None = None
+    host: str = "127.0.0.1"
+    port: int = 8000
+    from_scratch: bool = False
+    checkpoint_every: int = 50
+    seed: int = 0
+
+    def fsnet(self) -> list[str]:
+        return [sys.executable, "-m", "services"]
+
+    def zenoh_client(self) -> list[str]:
+        return ["--zenoh-mode", "client", "--zenoh-connect", self.zenoh_endpoint]
+
+
+def trained_steps(run_dir: Path) -> int:
+    """The step of a run's newest checkpoint, 0 for a new run."""
+    latest = latest_checkpoint(run_dir)
+    if latest is None:
+        return 0
+    return int(json.loads((latest / TRAIN_STATE).read_text())["step"])
+
+
+def child_commands(plan: UpPlan, target_steps: int) -> dict[str, list[str]]:
+    """The command line of every child, by name, in start order."""
+    fsnet = plan.fsnet()
+    commands = {"router": [*fsnet, "router", "--zenoh-listen", plan.zenoh_endpoint]}
+    for i in range(plan.workers):
+        commands[f"render-{i}"] = [*fsnet, "render", "--source", f"render-{i}", "--seed", str(plan.seed * 100 + i + 1),
+                                   "--fps", str(plan.fps), *plan.zenoh_client()]
+    train = [*fsnet, "train", "--preset", plan.preset, "--out", str(plan.run_dir), "--subscribe", FRAMES_ALL,
+             "--steps", str(target_steps), "--checkpoint-every", str(plan.checkpoint_every), "--resume",
+             "--seed", str(plan.seed), *plan.zenoh_client()]
+    if not plan.from_scratch and (DEFAULT_MODEL_DIR / "model.safetensors").is_file():
+        train += ["--init-from", str(DEFAULT_MODEL_DIR)]
+    commands["train"] = train
+    commands["serve"] = [*fsnet, "serve", "--host", plan.host, "--port", str(plan.port), "--subscribe", FRAMES_ALL,
+                         *plan.zenoh_client()]
+    return commands
+
+
+def wait_for_port(endpoint: str, timeout_s: float) -> bool:
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=0.5):
+                return True
+        except OSError:
+            time.sleep(0.1)
+    return False
+
+
+def run_up(plan: UpPlan, echo=print) -> int:
+    """Start everything, print a status line every second, stop cleanly; returns the exit code."""
+    stop = stop_event_on_signals()
+    target = trained_steps(plan.run_dir) + plan.steps if plan.steps is not None else 10**9
+    commands = child_commands(plan, target)
+    logs = plan.run_dir / "logs"
+    deadline = time.monotonic() + 60 * plan.minutes if plan.minutes is not None else None
+    status = PipelineStatus(metrics_csv=plan.run_dir / "metrics.csv")
+    echo(f"fsnet up: zenoh router {plan.zenoh_endpoint}, {plan.workers} render worker(s), trainer, inference")
+    echo(f"  OpenAPI page   http://{plan.host}:{plan.port}/docs")
+    echo(f"  pose stream    fsnet watch --zenoh-mode client --zenoh-connect {plan.zenoh_endpoint}")
+    echo(f"  run folder     {plan.run_dir}  (logs in {logs})")
+    code = 0
+    with Supervisor(log_dir=logs) as sup:
+        sup.start("router", commands["router"])
+        if not wait_for_port(plan.zenoh_endpoint, 20):
+            echo(f"error: the zenoh router did not open {plan.zenoh_endpoint}; see {logs / 'router.log'}")
+            return 2
+        for name, argv in commands.items():
+            if name != "router":
+                sup.start(name, argv)
+        client = ZenohSettings(zenoh_mode="client", zenoh_connect=[plan.zenoh_endpoint])
+        with open_session(client) as session, \
+                DecodingSubscriber(session, FRAMES_ALL, decode_frame, lambda f, s: status.on_frame(_meta(f))), \
+                DecodingSubscriber(session, POSES_ALL, decode_pose_estimate, lambda p, s: status.on_pose(p)), \
+                DecodingSubscriber(session, MODELS_ALL, decode_model_announcement, lambda m, s: status.on_model(m)):
+            last_line = 0.0
+            while not stop.wait(1.0):
+                if deadline is not None and time.monotonic() > deadline:
+                    echo(f"fsnet up: {plan.minutes:g} minute budget reached")
+                    break
+                exited = sup.exited()
+                if exited.get("train") == 0:
+                    echo(f"fsnet up: training reached step {target}")
+                    break
+                if "router" in exited:
+                    echo(f"error: the zenoh router exited ({exited['router']}); see {logs / 'router.log'}")
+                    code = 1
+                    break
+                if not _restart_failed(sup, commands, exited, echo):
+                    code = 1
+                    break
+                now = time.monotonic()
+                if now - last_line >= (1.0 if sys.stdout.isatty() else 10.0):
+                    echo(status.snapshot().line())
+                    last_line = now
+        echo("fsnet up: stopping ...")
+        codes = sup.stop_all(timeout_s=15.0)
+    echo("fsnet up: stopped " + ", ".join(f"{n} ({c})" for n, c in codes.items()))
+    latest = latest_checkpoint(plan.run_dir)
+    echo(f"fsnet up: last checkpoint {latest if latest else '-'}")
+    return code
+
+
+def _meta(frame: Frame):
+    return frame.meta
+
+
+def _restart_failed(sup: Supervisor, commands: dict[str, list[str]], exited: dict[str, int], echo) -> bool:
+    """Restart children that died (a trainer resumes from its last checkpoint); False once one gives up."""
+    for name, code in exited.items():
+        child = sup.children[name]
+        if child.restarts >= MAX_RESTARTS:
+            echo(f"error: {name} exited ({code}) {MAX_RESTARTS + 1} times; see {child.log_path}")
+            return False
+        echo(f"fsnet up: {name} exited ({code}); restarting it")
+        sup.start(name, commands[name])
+    return True

@@ -1,0 +1,132 @@
+"""The live status line of ``fsnet up``: frame rate, training progress, served model, pose error.
+
+Fed from zenoh callbacks (frames, poses, model announcements) and from the trainer's metrics
+CSV; every method is cheap and thread-safe so callbacks never block.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import OrderedDict, deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from shared.categories import is_symmetric
+from shared.geometry.rotations import rotation_error_deg
+from shared.messages.frame import FrameMeta, ObjectAnnotation
+from shared.messages.model import ModelAnnouncement
+from shared.messages.pose import PoseEstimate
+
+_KEEP_FRAMES = 256
+_WINDOW_S = 10.0
+
+
+@dataclass(frozen=True)
+class StatusSnapshot:
+    frames_per_s: float
+    frames_total: int
+    poses_total: int
+    model_version: str | None
+    train_step: int | None
+    train_loss: float | None
+    rot_err_deg: float | None  # median over the matched objects of the last window
+    trans_err_cm: float | None
+    matched_objects: int
+
+    def line(self) -> str:
+        def fmt(value: float | None, spec: str) -> str:
+            return "-" if value is None or math.isnan(value) else format(value, spec)
+
+        return (f"frames {self.frames_per_s:5.1f}/s ({self.frames_total}) | "
+                f"train step {self.train_step if self.train_step is not None else '-'} "
+                f"loss {fmt(self.train_loss, '.4f')} | model {self.model_version or '-'} | "
+                f"poses {self.poses_total}: rot {fmt(self.rot_err_deg, '.1f')} deg, "
+                f"trans {fmt(self.trans_err_cm, '.1f')} cm (median of {self.matched_objects})")
+
+
+class PipelineStatus:
+    def __init__(self, metrics_csv: Path | None = None):
+        self._lock = threading.Lock()
+        self._frame_times: deque[float] = deque()
+        self._frames_total = 0
+        self._poses_total = 0
+        self._gt: OrderedDict[tuple[str, int], dict[int, ObjectAnnotation]] = OrderedDict()
+        self._errors: deque[tuple[float, float, float]] = deque()  # (time, rot deg, trans cm)
+        self._model_version: str | None = None
+        self._metrics_csv = metrics_csv
+
+    def on_frame(self, meta: FrameMeta) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self._frames_total += 1
+            self._frame_times.append(now)
+            self._gt[(meta.source_id, meta.seq)] = {a.instance_id: a for a in meta.objects}
+            while len(self._gt) > _KEEP_FRAMES:
+                self._gt.popitem(last=False)
+
+    def on_pose(self, estimate: PoseEstimate) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self._poses_total += 1
+            gt = self._gt.get((estimate.camera_id, estimate.source_seq)) if estimate.source_seq is not None else None
+            if gt is None:
+                return
+            for obj in estimate.objects:
+                truth = gt.get(obj.instance_id) if obj.instance_id is not None else None
+                if truth is None or obj.rotation is None or obj.translation_m is None:
+                    continue
+                handle = True if truth.handle_visible is None else truth.handle_visible
+                rot = float(rotation_error_deg(np.asarray(obj.rotation), truth.rotation_matrix(),
+                                               is_symmetric(truth.category, handle)))
+                trans = 100.0 * float(np.linalg.norm(np.subtract(obj.translation_m, truth.translation_m)))
+                self._errors.append((now, rot, trans))
+
+    def on_model(self, announcement: ModelAnnouncement) -> None:
+        with self._lock:
+            self._model_version = announcement.version
+
+    def set_model_version(self, version: str | None) -> None:
+        with self._lock:
+            self._model_version = version
+
+    def snapshot(self) -> StatusSnapshot:
+        now = time.monotonic()
+        with self._lock:
+            while self._frame_times and now - self._frame_times[0] > _WINDOW_S:
+                self._frame_times.popleft()
+            while self._errors and now - self._errors[0][0] > 6 * _WINDOW_S:
+                self._errors.popleft()
+            span = now - self._frame_times[0] if len(self._frame_times) > 1 else 0.0
+            fps = (len(self._frame_times) - 1) / span if span > 0 else 0.0
+            rot = [e[1] for e in self._errors]
+            trans = [e[2] for e in self._errors]
+            step, loss = read_last_metrics(self._metrics_csv)
+            return StatusSnapshot(frames_per_s=fps, frames_total=self._frames_total, poses_total=self._poses_total,
+                                  model_version=self._model_version, train_step=step, train_loss=loss,
+                                  rot_err_deg=float(np.median(rot)) if rot else None,
+                                  trans_err_cm=float(np.median(trans)) if trans else None,
+                                  matched_objects=len(rot))
+
+
+def read_last_metrics(path: Path | None) -> tuple[int | None, float | None]:
+    """Step and loss of the last complete row of a metrics CSV (reads only its tail)."""
+    if path is None or not path.is_file():
+        return None, None
+    with open(path, "rb") as f:
+        header = f.readline().decode().strip().split(",")
+        f.seek(0, 2)
+        size = f.tell()
+        f.seek(max(0, size - 4096))
+        lines = f.read().decode(errors="replace").splitlines()
+    rows = [line.split(",") for line in lines[1:] if line.count(",") == len(header) - 1]
+    if not rows or "step" not in header or "loss" not in header:
+        return None, None
+    last = dict(zip(header, rows[-1], strict=True))
+    try:
+        return int(float(last["step"])), float(last["loss"])
+    except ValueError:
+        return None, None

@@ -32,7 +32,8 @@ class ModelAnnouncer:
         self.categories = categories
         self._lock = threading.Lock()
         self._current: tuple[bytes, bytes] | None = None
-        self._publisher = declare_publisher(session, models_key(name), MODELS_QOS, encoding=zenoh.Encoding.APPLICATION_JSON)
+        self._publisher = declare_publisher(session, models_key(name), MODELS_QOS,
+                                            encoding=zenoh.Encoding.APPLICATION_JSON)
         self._weights_key = model_weights_key(name)
         self._queryable = session.declare_queryable(self._weights_key, self._on_query)
 

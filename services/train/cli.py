@@ -37,9 +37,10 @@ def train(
     zenoh_listen: ZenohListenOpt = None,
 ) -> None:
     """Train FS-Net on frames from zenoh (--subscribe) and/or BOP datasets (--data), on CUDA or the CPU."""
+    from shared.model.checkpoint import IncompatibleCheckpointError
+
     from services.train.service import TrainingInputError, run_training
     from services.train.settings import TrainSettings
-    from shared.model.checkpoint import IncompatibleCheckpointError
 
     settings = settings_or_exit(
         TrainSettings, preset=preset, out=out, data=data or None, val_data=val_data, subscribe=subscribe, steps=steps,

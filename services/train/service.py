@@ -7,10 +7,10 @@ from contextlib import ExitStack
 from dataclasses import replace
 
 import numpy as np
+from shared.bop.reader import read_bop_frames
 
 from services.train.announce import ModelAnnouncer
 from services.train.settings import TrainSettings
-from shared.bop.reader import read_bop_frames
 from shared.data.crop import CropConfig
 from shared.data.replay import ReplayBuffer
 from shared.data.samples import SampleConfig, samples_from_frame

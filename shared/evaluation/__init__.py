@@ -2,7 +2,9 @@
 
 See docs/evaluation.md for every definition. The entry points:
 
+- :func:`evaluate_frames`: (frame, estimate) pairs in, metrics and report files out (``fsnet eval``).
 - :class:`PoseEvaluator`: ``add(...)`` / ``add_estimate(pred, gt)`` per object, then ``summary()``.
+- :func:`write_report`: metrics.json, metrics.md, curve PNGs and overlays of a summary.
 - :func:`object_errors`: all errors of one prediction.
 - :func:`box_iou_3d`, :func:`symmetric_box_iou_3d`, :func:`nocs_legacy_iou`: the IoUs.
 """
@@ -17,11 +19,15 @@ from shared.evaluation.errors import (
     size_errors,
     translation_error_cm,
 )
+from shared.evaluation.evaluate import add_frame, evaluate_frames
 from shared.evaluation.legacy_iou import camera_aabb_iou, nocs_legacy_iou
+from shared.evaluation.overlay import Overlay, OverlayObject, draw_overlay, overlay_from_frame
+from shared.evaluation.report import write_report
 from shared.evaluation.symmetric_iou import symmetric_box_iou_3d
 
 __all__ = [
-    "ObjectErrors", "PoseEvaluator", "box_intersection_volume_m3", "box_iou_3d", "camera_aabb_iou",
-    "missing_errors", "nocs_legacy_iou", "object_errors", "object_symmetric", "size_errors",
-    "symmetric_box_iou_3d", "translation_error_cm",
+    "ObjectErrors", "Overlay", "OverlayObject", "PoseEvaluator", "add_frame", "box_intersection_volume_m3",
+    "box_iou_3d", "camera_aabb_iou", "draw_overlay", "evaluate_frames", "missing_errors", "nocs_legacy_iou",
+    "object_errors", "object_symmetric", "overlay_from_frame", "size_errors", "symmetric_box_iou_3d",
+    "translation_error_cm", "write_report",
 ]

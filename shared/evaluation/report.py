@@ -1,0 +1,64 @@
+"""Write an evaluation report: metrics.json, metrics.md, curve plots and qualitative overlays.
+
+Files written under ``out_dir`` (docs/evaluation.md describes each):
+
+- ``metrics.json``: the summary dict, as is (UTF-8, indented, no NaN).
+- ``metrics.md``: the markdown tables of shared/evaluation/table.py.
+- ``accuracy_curves.png``, ``ap_curves.png``: accuracy / AP vs IoU, rotation and translation threshold.
+- ``overlays/<name>.png``: one per :class:`shared.evaluation.overlay.Overlay`.
+
+Every file is written to a temporary name and renamed into place, so that a report interrupted
+half way never leaves a truncated file under a final name.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from shared.evaluation.overlay import Overlay, draw_overlay
+from shared.evaluation.plots import plot_curves
+from shared.evaluation.table import markdown_report
+
+
+def _atomic(path: Path, write: Callable[[Path], object]) -> Path:
+    tmp = path.with_name(f".{path.name}.tmp")
+    write(tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def write_report(summary: dict, out_dir: str | Path, overlays: Iterable[Overlay] = (),
+                 title: str = "Evaluation") -> list[Path]:
+    """Write the report files of ``summary`` (from ``PoseEvaluator.summary()``) into ``out_dir``.
+
+    Args:
+        summary: the JSON-able summary dict.
+        out_dir: output directory, created if needed; existing report files are replaced.
+        overlays: frames to draw; their names must be unique and usable as file stems.
+        title: heading of metrics.md.
+    Returns:
+        The paths written, in the order above.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(summary, indent=1, allow_nan=False, ensure_ascii=False) + "\n"
+    paths = [
+        _atomic(out / "metrics.json", lambda p: p.write_text(text, encoding="utf-8")),
+        _atomic(out / "metrics.md", lambda p: p.write_text(markdown_report(summary, title), encoding="utf-8")),
+    ]
+    if summary["categories"]:
+        for kind in ("accuracy", "ap"):
+            paths.append(_atomic(out / f"{kind}_curves.png",
+                                 lambda p, k=kind: plot_curves(summary, p, kind=k)))
+    seen: set[str] = set()
+    for overlay in overlays:
+        if overlay.name in seen or not overlay.name or "/" in overlay.name or overlay.name.startswith("."):
+            raise ValueError(f"overlay name {overlay.name!r} is empty, repeated or not a plain file stem")
+        seen.add(overlay.name)
+        (out / "overlays").mkdir(exist_ok=True)
+        image = draw_overlay(overlay)
+        paths.append(_atomic(out / "overlays" / f"{overlay.name}.png", lambda p, im=image: im.save(p, format="PNG")))
+    return paths

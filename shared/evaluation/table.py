@@ -1,0 +1,69 @@
+"""Markdown tables of an evaluation summary: per category and the mean, in the layout of the paper's tables.
+
+Accuracies and APs are printed in percent with one decimal; errors in degrees and centimetres.
+The input is the dict of :meth:`shared.evaluation.accumulator.PoseEvaluator.summary`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+ACCURACY_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("iou25", "IoU25"), ("iou50", "IoU50"), ("iou75", "IoU75"), ("5deg2cm", "5°2cm"), ("5deg5cm", "5°5cm"),
+    ("10deg2cm", "10°2cm"), ("10deg5cm", "10°5cm"), ("10deg10cm", "10°10cm"),
+)
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None else f"{100.0 * x:.1f}"
+
+
+def _num(x: float | None, digits: int = 2) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
+def _table(summary: dict, header: list[str], row: Callable[[dict], list[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    for category in summary["categories"]:
+        lines.append("| " + " | ".join([category, *row(summary["per_category"][category])]) + " |")
+    if summary["mean"] is not None:
+        lines.append("| " + " | ".join(["**mean**", *row(summary["mean"])]) + " |")
+    return lines
+
+
+def markdown_report(summary: dict, title: str = "Evaluation") -> str:
+    """The three tables (accuracy, mean errors, legacy/AP comparison) as one markdown document."""
+    acc_header = ["category", "objects", *[label for _, label in ACCURACY_COLUMNS]]
+    err_header = ["category", "rot err mean (°)", "rot err median (°)", "trans err mean (cm)",
+                  "trans err median (cm)", "size err (cm)", "size err (%)", "mean IoU", "missing"]
+    cmp_header = ["category", "legacy IoU25", "legacy IoU50", "legacy IoU75", "AABB IoU50", "AP IoU50",
+                  "AP IoU75", "AP 5°5cm", "AP 10°5cm", "AP 10°10cm"]
+
+    def acc_row(b: dict) -> list[str]:
+        return [str(b["n_objects"]), *[_pct(b["accuracy"][key]) for key, _ in ACCURACY_COLUMNS]]
+
+    def err_row(b: dict) -> list[str]:
+        e = b["errors"]
+        return [_num(e["rot_err_deg_mean"]), _num(e["rot_err_deg_median"]), _num(e["trans_err_cm_mean"]),
+                _num(e["trans_err_cm_median"]), _num(e["size_err_cm_mean"]), _pct(e["size_rel_err_mean"]),
+                _num(e["iou_3d_mean"], 3), str(b["n_missing"])]
+
+    def cmp_row(b: dict) -> list[str]:
+        legacy, ap = b["accuracy_legacy_iou"], b["ap"]
+        return [_pct(legacy["iou25"]), _pct(legacy["iou50"]), _pct(legacy["iou75"]),
+                _pct(b["accuracy_aabb_iou"]["iou50"]), _pct(ap["iou50"]), _pct(ap["iou75"]), _pct(ap["5deg5cm"]),
+                _pct(ap["10deg5cm"]), _pct(ap["10deg10cm"])]
+
+    lines = [
+        f"# {title}", "",
+        f"{summary['n_objects']} objects. Accuracy (%) = share of ground-truth objects within the threshold; "
+        "IoU is the exact IoU of the oriented boxes (maximum over spins about Y for symmetric objects); "
+        "a missing pose fails every threshold. Definitions: docs/evaluation.md.", "",
+        "## Accuracy (%)", "", *_table(summary, acc_header, acc_row), "",
+        "## Errors", "", *_table(summary, err_header, err_row), "",
+        "## For comparison with published tables (%)", "",
+        "Legacy IoU: the NOCS code's value with its axis bug; AABB IoU: its axis-aligned fix; "
+        "AP: NOCS-style average precision over score-ranked predictions.", "",
+        *_table(summary, cmp_header, cmp_row), "",
+    ]
+    return "\n".join(lines)

@@ -148,8 +148,8 @@ def apply_cage_deformation(points_cam_m: torch.Tensor, seg: torch.Tensor, rotati
     height = ((q[..., 1] - low_m[:, None, 1]) / new_size_m[:, None, 1]).clamp(0.0, 1.0)
     bottom, top = deformation.taper[:, None, 0], deformation.taper[:, None, 1]
     width = (bottom + (top - bottom) * height)[..., None]
-    centre_xz = centre_m[:, None, :]
-    tapered = centre_xz + width * (q - centre_xz)
+    centre = centre_m[:, None, :]
+    tapered = centre + width * (q - centre)  # only its x and z are used
     q = torch.stack([tapered[..., 0], q[..., 1], tapered[..., 2]], dim=-1)
     # q is relative to the old box centre, so R q + t lands in the camera frame directly.
     moved = points_obj_to_cam(q, rotation, translation_m)

@@ -132,7 +132,7 @@ class ReplayBuffer:
             evicted = self._slots[self._head]
             if evicted is not None:
                 self._dropped += 1
-                self._dropped_unused += evicted.draws == 0
+                self._dropped_unused += int(evicted.draws == 0)
             self._slots[self._head] = _Entry(frame, eligible)
             self._head = (self._head + 1) % self._capacity
             self._size = min(self._size + 1, self._capacity)
@@ -173,7 +173,7 @@ class ReplayBuffer:
             if attempts == 0:
                 raise ReplayStarvedError(f"got {len(samples)} of {batch_objects} samples after "
                                          f"{batch_objects * max_attempts_per_object} draws; skips so far: "
-                                         f"{dict(self._skipped)}")
+                                         f"{dict(self.stats().objects_skipped)}")
             attempts -= 1
             frame, object_index = self._draw(rng)
             result = self._extract(frame, object_index, rng)

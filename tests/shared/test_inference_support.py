@@ -8,6 +8,8 @@ for real (torch forward passes, safetensors files, the training crop, zenoh, HTT
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -66,6 +68,14 @@ def tiny_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], i
                      model_json["preset"], model_json["representation"], tuple(model_json["categories"]),
                      identity.crop)
     return TorchPoseModel(module, info)
+
+
+def wait_for(condition: Callable[[], object], timeout_s: float = 20.0, what: str = "condition") -> None:
+    """Poll ``condition`` until it is true; fail the test naming ``what`` after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
 
 
 def write_checkpoint(run_dir: Path, step: int, seed: int, hidden: int = 32, n_points: int = N_POINTS) -> Path:

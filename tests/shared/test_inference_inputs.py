@@ -1,0 +1,121 @@
+"""Request decoding: base64, depth and colour images, JSON strictness, multipart meta, frames."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from shared.inference import BadInput, InvalidInput, decode_frame_objects, parse_estimate_meta, parse_estimate_request
+from shared.inference.images import b64decode, check_color_image, decode_depth_png, encode_depth_png
+from shared.inference.inputs import NO_DETECTIONS, decode_request
+from shared.messages import REAL275_INTRINSICS, FrameMeta, ObjectAnnotation, make_frame
+
+W, H = 64, 48
+INTR = {"fx": 60.0, "fy": 60.0, "cx": 31.5, "cy": 23.5, "width": W, "height": H}
+
+
+def png(array: np.ndarray, fmt: str = "PNG") -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(array).save(buf, format=fmt)
+    return buf.getvalue()
+
+
+def body(**fields) -> dict:
+    depth = np.full((H, W), 0.8, np.float32)
+    out = {"intrinsics": INTR, "depth": {"png_base64": base64.b64encode(encode_depth_png(depth)).decode()},
+           "detections": [{"category": "mug", "bbox_xyxy": [10, 10, 30, 30]}]}
+    out.update(fields)
+    return out
+
+
+def test_depth_png_round_trips_exactly_in_units_of_the_scale():
+    depth = np.random.default_rng(0).integers(0, 65536, (H, W)).astype(np.float32) * np.float32(0.0005)
+    decoded = decode_depth_png(encode_depth_png(depth, 0.0005), 0.0005, W, H)
+    assert decoded.dtype == np.float32 and np.array_equal(decoded, depth)
+
+
+@pytest.mark.parametrize("data, error, text", [
+    (b"not an image", BadInput, "not a readable image"),
+    (png(np.zeros((H, W), np.uint8)), InvalidInput, "16-bit"),
+    (png(np.zeros((H, W, 3), np.uint8)), InvalidInput, "16-bit"),
+    (png(np.zeros((H, W + 1), np.uint16)), InvalidInput, f"{W + 1}x{H} but the intrinsics say {W}x{H}"),
+    (png(np.random.default_rng(1).integers(0, 65535, (H, W)).astype(np.uint16))[:300], BadInput, "corrupt"),
+])
+def test_depth_errors(data, error, text):
+    with pytest.raises(error, match=text):
+        decode_depth_png(data, 0.001, W, H)
+
+
+def test_color_images():
+    rgb = np.zeros((H, W, 3), np.uint8)
+    check_color_image(png(rgb), W, H)
+    check_color_image(png(rgb, "JPEG"), W, H)
+    with pytest.raises(InvalidInput, match="8-bit PNG or JPEG"):
+        check_color_image(png(rgb, "BMP"), W, H)
+    with pytest.raises(InvalidInput, match="intrinsics"):
+        check_color_image(png(np.zeros((H + 2, W, 3), np.uint8)), W, H)
+
+
+def test_base64_is_strict_but_allows_line_breaks():
+    assert b64decode("aGVs\nbG8=", "x") == b"hello"
+    for bad in ("aGVsbG8", "a$b=", "é"):
+        with pytest.raises(BadInput, match="not valid base64"):
+            b64decode(bad, "x")
+
+
+@pytest.mark.parametrize("text, error, match", [
+    (b"{", BadInput, "not valid JSON"),
+    (b'{"a": NaN}', BadInput, "NaN is not valid JSON"),
+    (b"[1, 2]", InvalidInput, "must be a JSON object"),
+    (b"\xff\xfe", BadInput, "not valid JSON"),
+    (json.dumps(body(detections=[])).encode(), InvalidInput, NO_DETECTIONS),
+    (json.dumps({k: v for k, v in body().items() if k != "detections"}).encode(), InvalidInput, NO_DETECTIONS),
+    (json.dumps(body(schema_version=2)).encode(), InvalidInput, "schema_version 2"),
+    (json.dumps(body(detections=[{"category": "dog", "bbox_xyxy": [0, 0, 1, 1]}])).encode(), InvalidInput,
+     "detections.0.category"),
+    (json.dumps(body(extra=1)).encode(), InvalidInput, "extra"),
+])
+def test_request_json_errors(text, error, match):
+    with pytest.raises(error, match=match):
+        parse_estimate_request(text)
+
+
+def test_camera_id_must_be_a_key_chunk():
+    with pytest.raises(InvalidInput, match="camera_id"):
+        decode_request(parse_estimate_request(json.dumps(body(camera_id="a/b"))))
+
+
+def test_overflowing_numbers_become_a_per_object_error_not_a_failure():
+    text = json.dumps(body()).replace("[10, 10, 30, 30]", "[10, 10, 1e999, 30]")
+    frame = decode_request(parse_estimate_request(text))
+    assert frame.objects[0].error == "bbox_xyxy has non-finite coordinates"
+
+
+def test_multipart_meta_has_the_depth_scale_and_the_same_fields():
+    meta = parse_estimate_meta(json.dumps({"intrinsics": INTR, "depth_scale_m": 0.0001, "camera_id": "c1",
+                                           "detections": body()["detections"]}))
+    assert meta.depth_scale_m == 0.0001 and meta.camera_id == "c1" and meta.frame_id == "camera_color_optical_frame"
+    with pytest.raises(InvalidInput, match=NO_DETECTIONS):
+        parse_estimate_meta(json.dumps({"intrinsics": INTR}))
+
+
+def test_frame_annotations_become_detections():
+    intr = REAL275_INTRINSICS
+    objects = [ObjectAnnotation(instance_id=i + 1, category=c, mesh_id=f"procedural/{c}/0", rotation=np.eye(3).tolist(),
+                                translation_m=[0, 0, 1], size_m=[0.1, 0.1, 0.1], bbox_xyxy=box,
+                                visible_fraction=0.5, visible_pixels=10)
+               for i, (c, box) in enumerate([("mug", [1.0, 2.0, 30.0, 40.0]), ("can", None)])]
+    meta = FrameMeta(source_id="r0", seq=7, stamp_ns=123, intrinsics=intr, depth_scale_m=0.001, objects=objects)
+    shape = (intr.height, intr.width)
+    frame = make_frame(meta, np.zeros((*shape, 3), np.uint8), np.full(shape, 800, np.uint16), np.zeros(shape, np.uint8))
+    decoded = decode_frame_objects(frame)
+    assert (decoded.camera_id, decoded.source_seq, decoded.stamp_ns) == ("r0", 7, 123)
+    assert decoded.depth_m.dtype == np.float32 and np.allclose(decoded.depth_m, 0.8)
+    mug, can = decoded.objects
+    assert (mug.category, mug.bbox_xyxy, mug.instance_id, mug.error) == ("mug", (1.0, 2.0, 30.0, 40.0), 1, None)
+    assert (can.instance_id, can.error) == (2, "not visible in the frame (no 2D box)")

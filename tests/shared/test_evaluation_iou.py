@@ -227,6 +227,14 @@ def test_legacy_iou_depends_on_where_the_pair_is_in_the_camera_frame():
     assert values[0] == pytest.approx(1.0) and values[1] < 0.99
 
 
+def test_aabb_fix_of_a_cube_spun_45_degrees_is_one_half():
+    # The spun cube's camera-aligned hull has twice its volume and contains the other cube; the exact
+    # IoU is the octagon case, 2 (sqrt 2 - 1) / (2 - 2 (sqrt 2 - 1)) = 1 / sqrt 2.
+    spun = y_rotation(np.radians(45.0))
+    assert camera_aabb_iou(spun, LEFT_T, CUBE, I3, LEFT_T, CUBE, symmetric=False) == pytest.approx(0.5, abs=1e-12)
+    assert box_iou_3d(spun, LEFT_T, CUBE, I3, LEFT_T, CUBE) == pytest.approx(1 / np.sqrt(2), abs=1e-12)
+
+
 def test_legacy_symmetric_sweep_is_20_steps_of_the_prediction():
     # Spun by 18 degrees (one NOCS step) a square-section box is recovered exactly; by 9 it is not.
     size = np.array([0.1, 0.1, 0.02])

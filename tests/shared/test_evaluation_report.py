@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -80,6 +81,16 @@ def test_write_report_writes_every_file_and_json_round_trips(tmp_path):
     with Image.open(tmp_path / "accuracy_curves.png") as im:
         assert im.format == "PNG" and im.width > 1000
     assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_docs_list_every_summary_key():
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "evaluation.md").read_text()
+    layout = doc[doc.index("`summary()` layout"):]
+    summary = small_summary()
+    block = summary["per_category"]["camera"]
+    keys = {*summary, *block, *block["errors"], *block["accuracy"], *block["curves"], *summary["objects"][0],
+            *summary["mean"]}
+    assert sorted(k for k in keys if k not in layout) == []
 
 
 def test_overlay_draws_boxes_and_fvr_vectors_where_they_project():

@@ -96,13 +96,21 @@ def object_errors(category: str, rotation_pred: np.ndarray, translation_pred_m: 
         key: an identifier carried through to the per-object records (e.g. ``"scene/frame/instance"``).
         sweep_step_deg: grid step of the symmetric IoU sweep, degrees.
     Raises:
-        ValueError: for a rotation that is not proper, or a ground-truth size that is not positive.
+        ValueError: for a rotation that is not proper, a non-finite value, a negative predicted size
+            or a ground-truth size that is not positive.
     """
     check_category(category)
     R_pred, R_gt = np.asarray(rotation_pred, np.float64), np.asarray(rotation_gt, np.float64)
     for name, R in (("rotation_pred", R_pred), ("rotation_gt", R_gt)):
-        if R.shape != (3, 3) or not is_rotation_matrix(R, atol=1e-5):
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not is_rotation_matrix(R, atol=1e-5):
             raise ValueError(f"{name} must be a proper 3x3 rotation matrix, got {R.tolist()}")
+    for name, v in (("translation_pred_m", translation_pred_m), ("translation_gt_m", translation_gt_m),
+                    ("size_pred_m", size_pred_m), ("size_gt_m", size_gt_m)):
+        arr = np.asarray(v, np.float64)
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be 3 finite numbers, got {v!r}")
+    if np.any(np.asarray(size_pred_m, np.float64) < 0):
+        raise ValueError(f"size_pred_m must be non-negative, got {size_pred_m!r}")
     if np.any(np.asarray(size_gt_m, np.float64) <= 0):
         raise ValueError(f"size_gt_m must be positive, got {size_gt_m!r}")
     sym = object_symmetric(category, handle_visible) if symmetric is None else bool(symmetric)

@@ -141,7 +141,7 @@ def _draw_legend(draw: ImageDraw.ImageDraw, font: ImageFont.ImageFont, line_px: 
 
 def draw_overlay(overlay: Overlay) -> Image.Image:
     """Draw every object of ``overlay`` on a copy of its RGB frame; returns an RGB PIL image."""
-    base = Image.fromarray(np.ascontiguousarray(overlay.rgb, dtype=np.uint8), mode="RGB").convert("RGBA")
+    base = Image.fromarray(np.ascontiguousarray(overlay.rgb, dtype=np.uint8)).convert("RGBA")
     layer = Image.new("RGBA", base.size, (0, 0, 0, 0))
     draw = ImageDraw.Draw(layer)
     line_px = max(2, round(base.size[0] / 320))

@@ -81,6 +81,10 @@ def test_bad_inputs_are_refused():
         object_errors("can", 2 * I3, T0, CAN, I3, T0, CAN)
     with pytest.raises(ValueError, match="size_gt_m"):
         object_errors("can", I3, T0, CAN, I3, T0, [0.1, 0.0, 0.1])
+    with pytest.raises(ValueError, match="translation_pred_m"):
+        object_errors("can", I3, [0.0, np.nan, 1.0], CAN, I3, T0, CAN)
+    with pytest.raises(ValueError, match="size_pred_m"):
+        object_errors("can", I3, T0, [0.1, -0.01, 0.1], I3, T0, CAN)
     with pytest.raises(ValueError, match="unknown category"):
         object_errors("teapot", I3, T0, CAN, I3, T0, CAN)
 

@@ -47,11 +47,13 @@ async def _read_multipart(request: Request) -> DecodedFrame:
         unknown = set(form.keys()) - _PARTS
         if unknown:
             raise InvalidInput(f"unknown multipart parts {sorted(unknown)}; expected meta, depth and optional rgb")
-        depth_part, rgb_part = form.get("depth"), form.get("rgb")
-        if not isinstance(depth_part, UploadFile) or not isinstance(rgb_part, UploadFile | None):
-            raise InvalidInput("depth (and rgb, if given) must be file parts with the raw image bytes")
         meta = await _part_bytes(form.get("meta"))
         if meta is None:
             raise InvalidInput("the multipart request needs a meta part (the request JSON without images)")
+        depth_part, rgb_part = form.get("depth"), form.get("rgb")
+        if depth_part is None:
+            raise InvalidInput("the multipart request needs a depth file part (a 16-bit PNG)")
+        if not isinstance(depth_part, UploadFile) or not isinstance(rgb_part, UploadFile | None):
+            raise InvalidInput("depth (and rgb, if given) must be file parts with the raw image bytes")
         depth, rgb = await _part_bytes(depth_part), await _part_bytes(rgb_part)
     return await asyncio.to_thread(lambda: decode_multipart(parse_estimate_meta(meta), depth, rgb))

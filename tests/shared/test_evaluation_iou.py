@@ -218,6 +218,16 @@ def test_legacy_iou_of_a_shift_along_camera_x_is_a_product_over_corners():
     assert value > 0.85 > box_iou_3d(I3, LEFT_T + [d, 0, 0], CUBE, I3, LEFT_T, CUBE)
 
 
+def test_legacy_iou_of_a_zero_size_prediction_is_far_from_zero():
+    # A point at the centre still has per-corner ranges hi - lo = 1 - (-0.5) = 1.5; the ground-truth
+    # corners have 1.5, 1.6, 1.4, 1.5 and overlap it by 1.45, 1.5, 1.4, 1.45 (each for 2 corners).
+    inter = (1.45 * 1.5 * 1.4 * 1.45) ** 2
+    expected = inter / (1.5**8 + (1.5 * 1.6 * 1.4 * 1.5) ** 2 - inter)
+    assert nocs_legacy_iou(I3, LEFT_T, ZERO, I3, LEFT_T, CUBE, symmetric=False) == pytest.approx(expected, abs=1e-12)
+    assert expected > 0.5
+    assert box_iou_3d(I3, LEFT_T, ZERO, I3, LEFT_T, CUBE) == 0.0
+
+
 def test_legacy_iou_depends_on_where_the_pair_is_in_the_camera_frame():
     # The same relative pose (2 cm along y) at two places: exact IoU unchanged, legacy IoU not.
     values = []

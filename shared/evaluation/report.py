@@ -38,10 +38,18 @@ def write_report(summary: dict, out_dir: str | Path, overlays: Iterable[Overlay]
         summary: the JSON-able summary dict.
         out_dir: output directory, created if needed; existing report files are replaced.
         overlays: frames to draw; their names must be unique and usable as file stems.
+    Raises:
+        ValueError: for a bad overlay name, before any file is written.
         title: heading of metrics.md.
     Returns:
         The paths written, in the order above.
     """
+    overlays = list(overlays)
+    names = [o.name for o in overlays]
+    for name in names:
+        # Checked before anything is written, so that a bad name leaves no half-written report.
+        if not name or "/" in name or "\\" in name or name.startswith(".") or names.count(name) > 1:
+            raise ValueError(f"overlay name {name!r} is empty, repeated or not a plain file stem")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     text = json.dumps(summary, indent=1, allow_nan=False, ensure_ascii=False) + "\n"
@@ -53,12 +61,9 @@ def write_report(summary: dict, out_dir: str | Path, overlays: Iterable[Overlay]
         for kind in ("accuracy", "ap"):
             paths.append(_atomic(out / f"{kind}_curves.png",
                                  lambda p, k=kind: plot_curves(summary, p, kind=k)))
-    seen: set[str] = set()
-    for overlay in overlays:
-        if overlay.name in seen or not overlay.name or "/" in overlay.name or overlay.name.startswith("."):
-            raise ValueError(f"overlay name {overlay.name!r} is empty, repeated or not a plain file stem")
-        seen.add(overlay.name)
+    if overlays:
         (out / "overlays").mkdir(exist_ok=True)
+    for overlay in overlays:
         image = draw_overlay(overlay)
         paths.append(_atomic(out / "overlays" / f"{overlay.name}.png", lambda p, im=image: im.save(p, format="PNG")))
     return paths

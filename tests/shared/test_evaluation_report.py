@@ -131,6 +131,7 @@ def test_overlay_names_must_be_plain_and_unique(tmp_path):
     bad = Overlay(name="../x", rgb=np.zeros((H, W, 3), np.uint8), K=K, objects=())
     with pytest.raises(ValueError, match="overlay name"):
         write_report(summary, tmp_path, overlays=[bad])
+    assert list(tmp_path.iterdir()) == []
 
 
 # --- evaluate_frames: pairing by instance id ----------------------------------------------------------------------

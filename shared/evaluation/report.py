@@ -38,11 +38,11 @@ def write_report(summary: dict, out_dir: str | Path, overlays: Iterable[Overlay]
         summary: the JSON-able summary dict.
         out_dir: output directory, created if needed; existing report files are replaced.
         overlays: frames to draw; their names must be unique and usable as file stems.
-    Raises:
-        ValueError: for a bad overlay name, before any file is written.
         title: heading of metrics.md.
     Returns:
         The paths written, in the order above.
+    Raises:
+        ValueError: for a bad overlay name, before any file is written.
     """
     overlays = list(overlays)
     names = [o.name for o in overlays]

@@ -37,10 +37,9 @@ def train(
     zenoh_listen: ZenohListenOpt = None,
 ) -> None:
     """Train FS-Net on frames from zenoh (--subscribe) and/or BOP datasets (--data), on CUDA or the CPU."""
-    from shared.model.checkpoint import IncompatibleCheckpointError
-
     from services.train.service import TrainingInputError, run_training
     from services.train.settings import TrainSettings
+    from shared.model.checkpoint import ModelCheckpointError
 
     settings = settings_or_exit(
         TrainSettings, preset=preset, out=out, data=data or None, val_data=val_data, subscribe=subscribe, steps=steps,
@@ -50,7 +49,7 @@ def train(
         **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
     try:
         result = run_training(settings)
-    except (TrainingInputError, IncompatibleCheckpointError, RuntimeError) as e:
+    except (TrainingInputError, ModelCheckpointError, RuntimeError) as e:
         raise fail(str(e), code=3) from None
     typer.echo(f"step {result.step}, loss {result.final_loss:.4f}, {result.samples_per_s:.1f} samples/s, "
                f"checkpoint {result.last_checkpoint.path if result.last_checkpoint else '-'}")

@@ -7,19 +7,20 @@ from contextlib import ExitStack
 from dataclasses import replace
 
 import numpy as np
-from shared.bop.reader import read_bop_frames
 
 from services.train.announce import ModelAnnouncer
 from services.train.settings import TrainSettings
-from shared.data.crop import CropConfig
+from shared.bop.reader import read_bop_frames
+from shared.data.box_jitter import BoxJitterConfig
 from shared.data.replay import ReplayBuffer
 from shared.data.samples import SampleConfig, samples_from_frame
 from shared.messages.frame import Frame, decode_frame
-from shared.model.presets import preset_config, preset_train_defaults
+from shared.model.presets import preset_config
 from shared.pipeline.signals import stop_event_on_signals
-from shared.train.config import OptimConfig, TrainConfig
+from shared.train.config import TrainConfig
 from shared.train.distributed import init_distributed, shutdown_distributed
 from shared.train.loop import Trainer, TrainResult
+from shared.train.presets import preset_train_defaults
 from shared.train.sources import BatchSource, without_rgb
 from shared.train.validation import Validator
 from shared.transport.session import open_session
@@ -36,8 +37,8 @@ def build_configs(settings: TrainSettings) -> tuple[TrainConfig, object]:
     """The model config of the preset and the train config from the settings on top of the preset's defaults."""
     model_config = preset_config(settings.preset)
     defaults = preset_train_defaults(settings.preset)
-    optim = OptimConfig(lr=settings.lr or defaults.optim.lr,
-                        lr_decay_every=settings.lr_decay_every or defaults.optim.lr_decay_every)
+    optim = replace(defaults.optim, lr=settings.lr or defaults.optim.lr,
+                    lr_decay_every=settings.lr_decay_every or defaults.optim.lr_decay_every)
     sample = replace(defaults.sample, crop=replace(defaults.sample.crop, n_points=model_config.num_points))
     config = replace(defaults, steps=settings.steps, batch_size=settings.batch_size or defaults.batch_size,
                      seed=settings.seed, device=settings.device, bf16=settings.bf16,
@@ -91,7 +92,8 @@ def run_training(settings: TrainSettings) -> TrainResult:
 
 def _validator(settings: TrainSettings, config: TrainConfig) -> Validator:
     rng = np.random.default_rng(12345)  # the same validation objects in every run
-    val_sample = SampleConfig(crop=CropConfig(n_points=config.sample.crop.n_points))
+    # Validation crops the ground-truth box, without jitter: what inference with perfect detections sees.
+    val_sample = SampleConfig(crop=config.sample.crop, jitter=BoxJitterConfig(shift_fraction=0.0, scale_range=(1.0, 1.0)))
     samples = []
     for frame in read_bop_frames(settings.val_data):
         samples.extend(samples_from_frame(frame, val_sample, rng))

@@ -200,16 +200,25 @@ class LoadedCheckpoint:
     optimizer_state: dict[str, Any] | None
 
 
-def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> LoadedCheckpoint:
-    """Read a checkpoint directory (safetensors + JSON, no pickle)."""
+def load_checkpoint(path: Path, map_location: str | torch.device = "cpu", weights_only: bool = False
+                    ) -> LoadedCheckpoint:
+    """Read a checkpoint directory (safetensors + JSON, no pickle).
+
+    ``weights_only`` also accepts a model directory without training state (a shipped model,
+    ``model.safetensors`` + ``model.json``) and a run folder (its newest checkpoint).
+    """
     path = Path(path)
-    if not is_complete(path):
-        raise CheckpointError(f"{path} is not a complete checkpoint (needs {MODEL_WEIGHTS}, {MODEL_JSON}, "
-                              f"{TRAIN_STATE})")
+    if weights_only and (path / CHECKPOINTS_DIR).is_dir():
+        path = latest_checkpoint(path) or path
+    has_model = (path / MODEL_WEIGHTS).is_file() and (path / MODEL_JSON).is_file()
+    if not (is_complete(path) or (weights_only and has_model)):
+        raise CheckpointError(f"{path} is not a complete checkpoint (needs {MODEL_WEIGHTS}, {MODEL_JSON}"
+                              f"{'' if weights_only else ', ' + TRAIN_STATE})")
     device = str(map_location)
     model_state = load_file(str(path / MODEL_WEIGHTS), device=device)
     model_json = json.loads((path / MODEL_JSON).read_text())
-    train_state = json.loads((path / TRAIN_STATE).read_text())
+    state_file = path / TRAIN_STATE
+    train_state = json.loads(state_file.read_text()) if state_file.is_file() else {}
     optimizer_state = None
     if (path / OPTIMIZER_WEIGHTS).is_file() and "optimizer" in train_state:
         optimizer_state = optimizer_from_flat(load_file(str(path / OPTIMIZER_WEIGHTS), device=device),

@@ -21,9 +21,10 @@ from tqdm import tqdm
 
 import shared
 from shared.augment.pipeline import BatchAugmenter
-from shared.model.checkpoint import check_compatible
+from shared.model.checkpoint import ModelCheckpointError, config_from_json, model_json
 from shared.model.config import FSNetConfig
 from shared.train.checkpoint import (
+    LoadedCheckpoint,
     SavedCheckpoint,
     latest_checkpoint,
     load_checkpoint,
@@ -31,7 +32,7 @@ from shared.train.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from shared.train.config import TrainConfig
+from shared.train.config import TrainConfig, jsonable
 from shared.train.distributed import DistInfo
 from shared.train.metrics import MetricsLog, plot_losses
 from shared.train.sources import BatchSource
@@ -67,9 +68,10 @@ class Trainer:
         self.show_progress = show_progress and dist.is_main
         self.device = dist.device
 
-        torch.manual_seed(config.seed + dist.rank)
-        self.data_rng = np.random.default_rng([config.seed, dist.rank])
-        self.augment_gen = torch.Generator(device=self.device).manual_seed(config.seed * 1000 + dist.rank)
+        # Data and augmentation randomness is drawn per step from (seed, rank, step), so a resumed run
+        # draws exactly what the uninterrupted run would have; only dropout uses the global RNG (saved).
+        torch.manual_seed(config.seed * 1009 + dist.rank)
+        self.augment_gen = torch.Generator(device=self.device)
         self.augmenter = BatchAugmenter(config.augment)
 
         self.model = model_config.setup().to(self.device)
@@ -89,21 +91,30 @@ class Trainer:
         self.metrics = MetricsLog(self.run_dir, resume_step=self.step) if dist.is_main else None
 
     # --- start-up: resume a run, or initialise from another model's weights -------------------
+    def _load_weights(self, ckpt: LoadedCheckpoint) -> None:
+        """Refuse a checkpoint of another preset or structure, with a message that names it."""
+        config = config_from_json(ckpt.model_json, expected_preset=self.model_config.preset, source=str(ckpt.path))
+        if config.to_dict() != self.model_config.to_dict():
+            raise ModelCheckpointError(f"{ckpt.path} was trained with another {config.preset!r} configuration "
+                                       f"(rotation {config.rotation.name}, {config.num_points} points) than this run")
+        try:
+            self.model.load_state_dict(ckpt.model_state, strict=True)
+        except RuntimeError as e:
+            raise ModelCheckpointError(f"{ckpt.path}: weights do not fit this network: {e}") from None
+
     def _restore(self, resume: bool, init_from: Path | None) -> None:
         latest = latest_checkpoint(self.run_dir) if resume else None
         if latest is not None:
             ckpt = load_checkpoint(latest, map_location=self.device)
-            check_compatible(self.model_config, ckpt.model_json, source=str(latest))
-            self.model.load_state_dict(ckpt.model_state)
+            self._load_weights(ckpt)
             if ckpt.optimizer_state is not None:
                 self.optimizer.load_state_dict(ckpt.optimizer_state)
-            set_rng_state(ckpt.train_state["rng"], {"data": self.data_rng, "augment": self.augment_gen})
+            set_rng_state(ckpt.train_state["rng"], {})
             self.step = int(ckpt.train_state["step"])
             log.info("resumed %s at step %d", latest, self.step)
         elif init_from is not None:
-            ckpt = load_checkpoint(init_from, map_location=self.device)
-            check_compatible(self.model_config, ckpt.model_json, source=str(init_from))
-            self.model.load_state_dict(ckpt.model_state)
+            ckpt = load_checkpoint(init_from, map_location=self.device, weights_only=True)
+            self._load_weights(ckpt)
             log.info("initialised weights from %s (step %s)", init_from, ckpt.train_state.get("step"))
 
     # --- the loop ---------------------------------------------------------------------------
@@ -120,8 +131,9 @@ class Trainer:
             lr = cfg.optim.lr_at(self.step)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
-            batch = self.source.next_batch(cfg.batch_size, self.data_rng)
+            batch = self.source.next_batch(cfg.batch_size, np.random.default_rng([cfg.seed, self.dist.rank, self.step]))
             batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+            self.augment_gen.manual_seed((cfg.seed * 1_000_003 + self.dist.rank) * 1_000_003 + self.step)
             batch = self.augmenter(batch, self.augment_gen)
             losses = self._train_step(batch)
             self.step += 1
@@ -151,7 +163,8 @@ class Trainer:
         autocast = (torch.autocast("cuda", dtype=torch.bfloat16)
                     if self.config.bf16 and self.device.type == "cuda" else contextlib.nullcontext())
         with autocast:
-            out = self.ddp(batch["points"], batch["category"])
+            # Teacher forcing: the pose heads see the ground-truth object points during training.
+            out = self.ddp(batch["points"], batch["category"], object_mask=batch["seg"])
             losses = self.model.loss(out, batch)
         self.optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
@@ -187,10 +200,11 @@ class Trainer:
         """Rank 0 writes a checkpoint (atomically) and calls ``on_checkpoint``; other ranks return None."""
         if not self.dist.is_main:
             return None
-        train_state = {"rng": rng_state({"data": self.data_rng, "augment": self.augment_gen}),
+        train_state = {"rng": rng_state({}),
                        "config": self.config.to_dict(), "code_version": shared.__version__,
-                       "replay": vars(self.source.stats()) if hasattr(self.source.stats(), "__dict__") else {}}
-        saved = save_checkpoint(self.run_dir, self.step, self.model.state_dict(), self.model_config.to_dict(),
+                       "replay": jsonable(self.source.stats())}
+        description = model_json(self.model, step=self.step, run=self.run_dir.name)
+        saved = save_checkpoint(self.run_dir, self.step, self.model.state_dict(), description,
                                 self.optimizer, train_state, keep_last=self.config.keep_last)
         self.last_checkpoint = saved
         if self.metrics is not None:

@@ -93,7 +93,8 @@ def run_training(settings: TrainSettings) -> TrainResult:
 def _validator(settings: TrainSettings, config: TrainConfig) -> Validator:
     rng = np.random.default_rng(12345)  # the same validation objects in every run
     # Validation crops the ground-truth box, without jitter: what inference with perfect detections sees.
-    val_sample = SampleConfig(crop=config.sample.crop, jitter=BoxJitterConfig(shift_fraction=0.0, scale_range=(1.0, 1.0)))
+    no_jitter = BoxJitterConfig(shift_fraction=0.0, scale_range=(1.0, 1.0))
+    val_sample = SampleConfig(crop=config.sample.crop, jitter=no_jitter)
     samples = []
     for frame in read_bop_frames(settings.val_data):
         samples.extend(samples_from_frame(frame, val_sample, rng))

@@ -1,0 +1,76 @@
+"""File I/O of BOP datasets: atomic writes, JSON in BOP's style, 8- and 16-bit PNGs.
+
+Every write goes to a temporary file in the same folder and is renamed into place, so a
+reader (or a resumed run) never sees a half-written file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+#: zlib level of written PNGs: 1 is ~4x faster than PIL's default 6 and ~15% larger.
+PNG_COMPRESS_LEVEL = 1
+
+
+def _temp_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    tmp = _temp_path(path)
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    """JSON with sorted keys; a dict of per-image entries gets one image per line, like BOP's files."""
+    if isinstance(obj, dict) and obj and all(isinstance(v, (list, dict)) for v in obj.values()):
+        lines = [f"  {json.dumps(str(k))}: {json.dumps(v, sort_keys=True)}" for k, v in obj.items()]
+        text = "{\n" + ",\n".join(lines) + "\n}\n"
+    else:
+        text = json.dumps(obj, indent=2, sort_keys=True) + "\n"
+    write_bytes_atomic(path, text.encode())
+
+
+def read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"missing BOP file {path}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"BOP file {path} is not valid JSON ({e})") from None
+
+
+def write_png_atomic(path: Path, image: np.ndarray) -> None:
+    """Write (H, W) uint8/uint16 or (H, W, 3) uint8 as PNG (16-bit stays 16-bit)."""
+    tmp = _temp_path(path)
+    Image.fromarray(image).save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+    os.replace(tmp, path)
+
+
+def read_image(path: Path) -> np.ndarray:
+    """An 8-bit colour or grey image, or a 16-bit grey one, as a NumPy array (uint8 or uint16)."""
+    try:
+        with Image.open(path) as im:
+            if im.mode in ("I;16", "I;16B", "I"):
+                arr = np.asarray(im)
+                if arr.min() < 0 or arr.max() > 65535:
+                    raise ValueError(f"16-bit image {path} holds values outside 0..65535")
+                return arr.astype(np.uint16)
+            if im.mode not in ("L", "RGB"):
+                im = im.convert("RGB")
+            return np.asarray(im)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"missing BOP image {path}") from None
+    except OSError as e:
+        raise ValueError(f"cannot read image {path} ({e})") from None
+
+
+__all__ = ["PNG_COMPRESS_LEVEL", "read_image", "read_json", "write_bytes_atomic", "write_json_atomic",
+           "write_png_atomic"]

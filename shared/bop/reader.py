@@ -1,0 +1,243 @@
+"""Reading BOP datasets, ours or public, as :class:`shared.messages.Frame` messages.
+
+CONVENTIONS
+- Output frames follow docs/conventions.md: metres, OpenCV camera, poses ``T_cam_from_obj``
+  of the object's canonical frame (origin at the tight box centre, +Y up).
+- Depth stays the file's uint16, with ``depth_scale_m = depth_scale / 1000`` (BOP's
+  ``depth_scale`` is millimetres per unit). ``mask`` holds ``gt_id + 1`` for annotated
+  objects and 0 elsewhere.
+
+Our datasets carry ``scene_fsnet.json`` (category, size in metres, handle visibility) and
+their models are already canonical. A public dataset needs a category map naming the
+category of each ``obj_id`` to read, and how its model axes map onto the canonical ones; the
+canonical origin is the centre of the model's box from ``models_info.json``.
+Objects missing from the map are left out (mask 0, like distractors).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.bop import layout
+from shared.bop.files import read_image, read_json
+from shared.categories import Category, check_category
+from shared.geometry.boxes import bbox_xyxy_from_mask
+from shared.messages import Frame, FrameMeta, Intrinsics, ObjectAnnotation, make_frame
+
+_MM = 1000.0
+
+
+@dataclass(frozen=True)
+class ObjectMapping:
+    """How a public dataset's object maps onto our categories.
+
+    Attributes:
+        category: its category.
+        R_canonical_from_model: (3, 3) signed permutation taking model axes to canonical axes
+            (e.g. BOP's Z-up models: model +Z -> canonical +Y). Identity by default.
+    """
+
+    category: Category
+    R_canonical_from_model: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def __post_init__(self) -> None:
+        R = np.asarray(self.R_canonical_from_model, dtype=np.float64)
+        is_signed_permutation = (R.shape == (3, 3) and np.all(np.isin(R, (-1.0, 0.0, 1.0)))
+                                 and np.all(np.abs(R).sum(axis=0) == 1) and np.all(np.abs(R).sum(axis=1) == 1))
+        if not is_signed_permutation or not np.isclose(np.linalg.det(R), 1.0):
+            raise ValueError(f"R_canonical_from_model must be a proper signed permutation matrix, got {R.tolist()}")
+        object.__setattr__(self, "R_canonical_from_model", R)
+
+
+def load_category_map(path: Path) -> dict[int, ObjectMapping]:
+    """Read a category map: ``{"1": "can", "5": {"category": "mug", "R_canonical_from_model": [[...]]}}``.
+
+    Raises:
+        ValueError: naming the file and the bad entry.
+    """
+    raw = read_json(Path(path))
+    if not isinstance(raw, dict):
+        raise ValueError(f"category map {path} must be a JSON object of obj_id -> category")
+    out = {}
+    for key, value in raw.items():
+        try:
+            obj_id = int(key)
+            if isinstance(value, str):
+                out[obj_id] = ObjectMapping(check_category(value))
+            else:
+                out[obj_id] = ObjectMapping(check_category(value["category"]),
+                                            np.asarray(value.get("R_canonical_from_model", np.eye(3)), float))
+        except (ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"category map {path}: entry {key!r}: {e}") from None
+    return out
+
+
+@dataclass(frozen=True)
+class _Image:
+    scene: Path
+    scene_id: int
+    im_id: int
+
+
+class BopReader:
+    """Random access to the frames of one split of a BOP dataset.
+
+    Args:
+        root: the dataset folder (holding ``models/`` and the split folders).
+        split: split folder, e.g. ``train``, ``test`` or ``train_pbr``.
+        category_map: obj_id -> :class:`ObjectMapping`; required unless the dataset has our
+            ``scene_fsnet.json`` sidecars, which then take precedence.
+        source_id: ``FrameMeta.source_id`` of the frames.
+
+    Only complete scenes (with ``scene_gt.json``) are read. ``len(reader)`` frames, in
+    (scene, image) order; ``reader[i]`` reads one.
+    """
+
+    def __init__(self, root: Path, split: str, category_map: Mapping[int, ObjectMapping] | None = None,
+                 source_id: str = "bop"):
+        self.root = Path(root)
+        self.split = split
+        self.source_id = source_id
+        self.category_map = dict(category_map or {})
+        split_dir = self.root / split
+        if not split_dir.is_dir():
+            raise FileNotFoundError(f"BOP split folder {split_dir} does not exist")
+        self._scenes: dict[Path, dict[str, Any]] = {}
+        self._images: list[_Image] = []
+        for scene in sorted(p for p in split_dir.iterdir() if p.is_dir() and p.name.isdigit()):
+            if not layout.is_complete(scene):
+                continue
+            ids = sorted(int(k) for k in read_json(scene / layout.SCENE_GT_JSON))
+            self._images.extend(_Image(scene, int(scene.name), i) for i in ids)
+        if not self._images:
+            raise ValueError(f"BOP split {split_dir} holds no complete scene (no scene_gt.json)")
+        has_sidecar = (self._images[0].scene / layout.SCENE_FSNET_JSON).is_file()
+        if not has_sidecar and not self.category_map:
+            raise ValueError(f"{split_dir} has no fsnet sidecar (scene_fsnet.json): pass a category map "
+                             "naming the category of each obj_id")
+        info_path = self.root / layout.MODELS_DIR / layout.MODELS_INFO_JSON
+        self._models_info = read_json(info_path) if info_path.exists() else {}
+
+    def __len__(self) -> int:
+        return len(self._images)
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def _scene_files(self, scene: Path) -> dict[str, Any]:
+        files = self._scenes.get(scene)
+        if files is None:
+            files = {name: read_json(scene / name) for name in
+                     (layout.SCENE_GT_JSON, layout.SCENE_CAMERA_JSON, layout.SCENE_GT_INFO_JSON)}
+            sidecar = scene / layout.SCENE_FSNET_JSON
+            files[layout.SCENE_FSNET_JSON] = read_json(sidecar) if sidecar.is_file() else None
+            self._scenes = {scene: files}  # frames come scene by scene: keep only the current one
+        return files
+
+    def __getitem__(self, index: int) -> Frame:
+        image = self._images[index]
+        files = self._scene_files(image.scene)
+        key = str(image.im_id)
+        camera = files[layout.SCENE_CAMERA_JSON][key]
+        rgb = self._read_rgb(image)
+        height, width = rgb.shape[:2]
+        K = np.asarray(camera["cam_K"], dtype=np.float64).reshape(3, 3)
+        intrinsics = Intrinsics(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], width=width, height=height)
+        depth = read_image(layout.depth_path(image.scene, image.im_id))
+        if depth.dtype != np.uint16:
+            raise ValueError(f"depth image of scene {image.scene_id} image {image.im_id} is not 16-bit")
+        gts = files[layout.SCENE_GT_JSON][key]
+        infos = files[layout.SCENE_GT_INFO_JSON].get(key, [{}] * len(gts))
+        sidecar = files[layout.SCENE_FSNET_JSON]
+        mask = np.zeros((height, width), dtype=np.uint8 if len(gts) <= 255 else np.uint16)
+        objects = []
+        for gt_id, (gt, info) in enumerate(zip(gts, infos, strict=True)):
+            extra = sidecar[key][gt_id] if sidecar is not None else None
+            annotation = self._annotation(image, gt_id, gt, info, extra, mask)
+            if annotation is not None:
+                objects.append(annotation)
+        meta = FrameMeta(source_id=self.source_id, seq=index, stamp_ns=0, intrinsics=intrinsics,
+                         depth_scale_m=float(camera.get("depth_scale", 1.0)) / _MM, objects=objects)
+        return make_frame(meta, rgb, depth, mask)
+
+    def _read_rgb(self, image: _Image) -> np.ndarray:
+        for folder, ext in (("rgb", "png"), ("rgb", "jpg"), ("gray", "png"), ("gray", "tif")):
+            path = image.scene / folder / f"{image.im_id:06d}.{ext}"
+            if path.is_file():
+                arr = read_image(path)
+                if arr.dtype != np.uint8:
+                    raise ValueError(f"colour image {path} is not 8-bit")
+                return np.repeat(arr[..., None], 3, axis=2) if arr.ndim == 2 else arr
+        raise FileNotFoundError(f"no rgb/ or gray/ image {image.im_id:06d} in {image.scene}")
+
+    def _annotation(self, image: _Image, gt_id: int, gt: dict[str, Any], info: dict[str, Any],
+                    extra: dict[str, Any] | None, mask: np.ndarray) -> ObjectAnnotation | None:
+        obj_id = int(gt["obj_id"])
+        R_m2c = np.asarray(gt["cam_R_m2c"], dtype=np.float64).reshape(3, 3)
+        t_m2c = np.asarray(gt["cam_t_m2c"], dtype=np.float64) / _MM
+        if extra is not None:
+            category, mesh_id, size_m = extra["category"], extra["mesh_id"], extra["size_m"]
+            R, t, handle_visible = R_m2c, t_m2c, extra["handle_visible"]
+        elif obj_id in self.category_map:
+            mapping = self.category_map[obj_id]
+            model = self._models_info.get(str(obj_id))
+            if model is None:
+                raise ValueError(f"obj_id {obj_id} is not in {self.root / layout.MODELS_DIR / layout.MODELS_INFO_JSON}")
+            size_model = np.array([model["size_x"], model["size_y"], model["size_z"]]) / _MM
+            centre_model = np.array([model["min_x"], model["min_y"], model["min_z"]]) / _MM + size_model / 2
+            R_model_from_canonical = mapping.R_canonical_from_model.T
+            R = R_m2c @ R_model_from_canonical
+            t = t_m2c + R_m2c @ centre_model
+            size_m = np.abs(mapping.R_canonical_from_model) @ size_model
+            category, mesh_id, handle_visible = mapping.category, f"bop/obj_{obj_id:06d}", None
+        else:
+            return None
+        visible = read_image(layout.mask_path(image.scene, image.im_id, gt_id, visible=True)) > 0
+        instance_id = gt_id + 1
+        mask[visible & (mask == 0)] = instance_id
+        box = bbox_xyxy_from_mask(visible)
+        return ObjectAnnotation(
+            instance_id=instance_id, category=category, mesh_id=mesh_id, rotation=R.tolist(),
+            translation_m=np.asarray(t, dtype=np.float64).tolist(), size_m=np.asarray(size_m, float).tolist(),
+            bbox_xyxy=list(box) if box is not None else None,
+            visible_fraction=float(np.clip(info.get("visib_fract", 1.0 if box else 0.0), 0.0, 1.0)),
+            visible_pixels=int(np.count_nonzero(visible)), handle_visible=handle_visible)
+
+
+
+
+
+def _is_split_dir(path: Path) -> bool:
+    return any(p.is_dir() and p.name.isdigit() for p in path.iterdir())
+
+
+def read_bop_frames(path: Path, split: str | None = None,
+                    category_map: Mapping[int, ObjectMapping] | None = None) -> Iterator[Frame]:
+    """Every frame of a BOP dataset, in (split, scene, image) order.
+
+    Args:
+        path: a dataset folder, or one split folder inside it.
+        split: read only this split of a dataset folder; default every split folder that
+            holds complete scenes.
+        category_map: see :class:`BopReader`.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f"BOP dataset folder {path} does not exist")
+    if _is_split_dir(path):
+        readers = [BopReader(path.parent, path.name, category_map, source_id=f"bop-{path.name}")]
+    else:
+        names = [split] if split is not None else sorted(
+            p.name for p in path.iterdir() if p.is_dir() and p.name != layout.MODELS_DIR and _is_split_dir(p))
+        if not names:
+            raise ValueError(f"{path} holds no BOP split folder with scenes")
+        readers = [BopReader(path, name, category_map, source_id=f"bop-{name}") for name in names]
+    for reader in readers:
+        yield from reader
+__all__ = ["BopReader", "ObjectMapping", "load_category_map", "read_bop_frames"]

@@ -1,0 +1,194 @@
+"""Writing rendered scenes as a BOP dataset, resumably and never half-written.
+
+CONVENTIONS
+- BOP units: translations, models and ``models_info`` in millimetres; depth PNG values are
+  ``depth_mm / depth_scale`` rounded to uint16. Depths beyond ``65535 * depth_scale`` mm (6.55 m
+  at the default 0.1) are written as 0, "no measurement", never clipped to a wrong value.
+- 2D boxes ``[x, y, w, h]``: ``w`` and ``h`` count pixel columns and rows (``x2 - x1`` of our
+  ``bbox_xyxy``); ``[-1, -1, -1, -1]`` when empty.
+- Masks are uint8 PNGs, 255 inside. ``mask`` is the object rendered alone (inside the image),
+  ``mask_visib`` its visible pixels.
+
+Atomicity: every file is written to a temporary name and renamed. A scene is complete once its
+``scene_gt.json`` exists, and that file is written last, after its images, the other scene
+files and the models it references. A resumed run skips complete scenes and rewrites an
+incomplete one from scratch, so no half-written frame is ever part of a complete scene.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.bop import layout
+from shared.bop.files import read_json, write_bytes_atomic, write_json_atomic, write_png_atomic
+from shared.bop.models import model_info, model_ply_bytes
+from shared.messages import Intrinsics
+from shared.render.frames import RenderedView
+from shared.render.scene import Scene
+from shared.shapes.base import ObjectShape
+
+_MM = 1000.0
+_EMPTY_BOX = [-1, -1, -1, -1]
+
+
+class DatasetMismatchError(ValueError):
+    """An output folder already holds a split generated with other settings."""
+
+
+def _xywh(mask: np.ndarray) -> list[int]:
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return list(_EMPTY_BOX)
+    cols = np.flatnonzero(mask.any(axis=0))
+    return [int(cols[0]), int(rows[0]), int(cols[-1] + 1 - cols[0]), int(rows[-1] + 1 - rows[0])]
+
+
+def _depth_png(depth_m: np.ndarray, depth_scale_mm: float) -> np.ndarray:
+    units = np.rint(np.asarray(depth_m, dtype=np.float64) * (_MM / depth_scale_mm))
+    units[(units > 65535) | ~np.isfinite(units)] = 0
+    return units.astype(np.uint16)
+
+
+class BopWriter:
+    """Writes scenes of one split into a BOP dataset folder.
+
+    Args:
+        root: the dataset folder (created if needed).
+        split: the split folder name, e.g. ``train`` or ``test``.
+        generation: everything that determines the split's content (seed, categories,
+            intrinsics, frames per scene, sensor model, ...), JSON-serialisable. Stored in
+            ``SPLIT/fsnet_split.json``; a later run into the same split must pass the same.
+        intrinsics: the camera of every frame (``camera.json``).
+        depth_scale_mm: millimetres per depth PNG unit.
+
+    Raises:
+        DatasetMismatchError: the split exists with different generation settings.
+    """
+
+    def __init__(self, root: Path, split: str, generation: dict[str, Any], intrinsics: Intrinsics,
+                 depth_scale_mm: float = 0.1):
+        if depth_scale_mm <= 0:
+            raise ValueError(f"depth_scale_mm must be > 0, got {depth_scale_mm}")
+        self.root = Path(root)
+        self.split = split
+        self.depth_scale_mm = depth_scale_mm
+        (self.root / layout.MODELS_DIR).mkdir(parents=True, exist_ok=True)
+        (self.root / split).mkdir(parents=True, exist_ok=True)
+        self._check_generation(generation)
+        camera_json = self.root / layout.CAMERA_JSON
+        if not camera_json.exists():
+            write_json_atomic(camera_json, {"fx": intrinsics.fx, "fy": intrinsics.fy, "cx": intrinsics.cx,
+                                            "cy": intrinsics.cy, "width": intrinsics.width,
+                                            "height": intrinsics.height, "depth_scale": depth_scale_mm})
+        ids_path = self.root / layout.MODELS_DIR / layout.MODEL_IDS_JSON
+        self._obj_ids: dict[str, int] = read_json(ids_path) if ids_path.exists() else {}
+        info_path = self.root / layout.MODELS_DIR / layout.MODELS_INFO_JSON
+        self._models_info: dict[str, Any] = read_json(info_path) if info_path.exists() else {}
+
+    def _check_generation(self, generation: dict[str, Any]) -> None:
+        path = self.root / self.split / layout.SPLIT_JSON
+        record = {"generation": generation, "depth_scale": self.depth_scale_mm,
+                  "model_frame": "fsnet canonical (docs/conventions.md): +Y up, origin at the tight box centre"}
+        if path.exists():
+            old = read_json(path)
+            if old != record:
+                differing = sorted(k for k in set(old.get("generation", {})) | set(generation)
+                                   if old.get("generation", {}).get(k) != generation.get(k))
+                raise DatasetMismatchError(
+                    f"{self.root / self.split} was generated with other settings "
+                    f"({', '.join(differing) or 'depth scale / format'} differ); use another --out or "
+                    f"the same settings to resume")
+        else:
+            write_json_atomic(path, record)
+
+    def scene_path(self, scene_id: int) -> Path:
+        return layout.scene_dir(self.root, self.split, scene_id)
+
+    def is_complete(self, scene_id: int) -> bool:
+        return layout.is_complete(self.scene_path(scene_id))
+
+    # --- models -----------------------------------------------------------------------
+
+    def _register_models(self, shapes: Iterable[ObjectShape]) -> None:
+        """Give every new mesh an obj_id and write its PLY and info before any scene refers to it."""
+        new = False
+        for shape in shapes:
+            if shape.mesh_id in self._obj_ids:
+                continue
+            obj_id = len(self._obj_ids) + 1
+            write_bytes_atomic(layout.model_path(self.root, obj_id), model_ply_bytes(shape))
+            self._models_info[str(obj_id)] = model_info(shape)
+            self._obj_ids[shape.mesh_id] = obj_id
+            new = True
+        if new:
+            models = self.root / layout.MODELS_DIR
+            write_json_atomic(models / layout.MODELS_INFO_JSON,
+                              dict(sorted(self._models_info.items(), key=lambda kv: int(kv[0]))))
+            write_json_atomic(models / layout.MODEL_IDS_JSON, self._obj_ids)
+
+    # --- scenes -----------------------------------------------------------------------
+
+    def write_scene(self, scene_id: int, scene: Scene, views: Iterable[RenderedView]) -> int:
+        """Write all views of a scene (rendered lazily, one at a time); returns the frame count.
+
+        Views need silhouettes (the writer's ``mask`` and ``px_count_all``): render with
+        visibility on. An incomplete folder of this scene is replaced.
+        """
+        path = self.scene_path(scene_id)
+        if path.exists():
+            shutil.rmtree(path)
+        for sub in ("rgb", "depth", "mask", "mask_visib"):
+            (path / sub).mkdir(parents=True)
+        self._register_models(o.shape for o in scene.objects)
+        scene_camera, scene_gt, scene_gt_info, scene_fsnet = {}, {}, {}, {}
+        count = 0
+        for view in views:
+            im = view.view_index
+            scene_camera[str(im)], scene_gt[str(im)], scene_gt_info[str(im)], scene_fsnet[str(im)] = (
+                self._write_view(path, scene, view))
+            count += 1
+        write_json_atomic(path / layout.SCENE_CAMERA_JSON, scene_camera)
+        write_json_atomic(path / layout.SCENE_GT_INFO_JSON, scene_gt_info)
+        write_json_atomic(path / layout.SCENE_FSNET_JSON, scene_fsnet)
+        write_json_atomic(path / layout.SCENE_GT_JSON, scene_gt)  # last: marks the scene complete
+        return count
+
+    def _write_view(self, path: Path, scene: Scene, view: RenderedView
+                    ) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+        if view.silhouettes is None:
+            raise ValueError("the BOP writer needs object silhouettes: render with visibility on")
+        frame = view.frame
+        intr = frame.meta.intrinsics
+        im = view.view_index
+        write_png_atomic(layout.rgb_path(path, im), frame.rgb)
+        depth_m = frame.depth_m
+        write_png_atomic(layout.depth_path(path, im), _depth_png(depth_m, self.depth_scale_mm))
+        T_cam_from_world = np.linalg.inv(view.T_world_from_cam)
+        camera = {"cam_K": intr.matrix().reshape(-1).tolist(), "depth_scale": self.depth_scale_mm,
+                  "cam_R_w2c": T_cam_from_world[:3, :3].reshape(-1).tolist(),
+                  "cam_t_w2c": (T_cam_from_world[:3, 3] * _MM).tolist()}
+        gts, infos, sidecar = [], [], []
+        for gt_id, (obj, ann, silhouette) in enumerate(zip(scene.objects, frame.meta.objects, view.silhouettes,
+                                                           strict=True)):
+            full = silhouette.in_image(intr.height, intr.width)
+            visible = frame.mask == ann.instance_id
+            write_png_atomic(layout.mask_path(path, im, gt_id, visible=False), full.astype(np.uint8) * 255)
+            write_png_atomic(layout.mask_path(path, im, gt_id, visible=True), visible.astype(np.uint8) * 255)
+            R = ann.rotation_matrix()
+            gts.append({"obj_id": self._obj_ids[obj.shape.mesh_id], "cam_R_m2c": R.reshape(-1).tolist(),
+                        "cam_t_m2c": (np.asarray(ann.translation_m) * _MM).tolist()})
+            infos.append({"bbox_obj": _xywh(full), "bbox_visib": _xywh(visible),
+                          "px_count_all": silhouette.pixel_count,
+                          "px_count_valid": int(np.count_nonzero(full & (depth_m > 0))),
+                          "px_count_visib": ann.visible_pixels, "visib_fract": ann.visible_fraction})
+            sidecar.append({"instance_id": ann.instance_id, "category": ann.category, "mesh_id": ann.mesh_id,
+                            "size_m": ann.size_m, "handle_visible": ann.handle_visible})
+        return camera, gts, infos, sidecar
+
+
+__all__ = ["BopWriter", "DatasetMismatchError"]

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shared.categories import CATEGORIES
 from shared.geometry.boxes import bbox_pixel_slices
 from shared.inference.batcher import BatchOutput, MicroBatcher
 from shared.inference.errors import DeadlineExceeded, NotReady
@@ -94,7 +93,7 @@ class Estimator:
                     problem = result
                 else:
                     points.append(result)
-                    category.append(CATEGORIES.index(obj.category))
+                    category.append(info.categories.index(obj.category))
                     rows.append(i)
             if problem is not None:
                 errors[i] = problem

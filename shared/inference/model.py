@@ -7,7 +7,8 @@ one for the project's FS-Net.
 
 CONVENTIONS
 - ``points_cam_m``: (B, N, 3) float32, metres, camera frame (the object crop, not centred).
-- ``category``: (B,) int64 index into :data:`shared.categories.CATEGORIES`.
+- ``category``: (B,) int64 index into ``info.categories``, the model's one-hot order (for every
+  preset the project trains, :data:`shared.categories.CATEGORIES`).
 - Outputs are camera-from-object: ``rotation`` (B, 3, 3) ``R_cam_from_obj``, ``translation_m``
   (B, 3) the box centre in the camera frame, ``size_m`` (B, 3) box extents, all float64.
 """
@@ -97,9 +98,11 @@ def check_prediction(prediction: Prediction, batch: int) -> None:
 
 
 def fsnet_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], identity: ModelIdentity) -> PoseModel:
-    """The project's FS-Net, rebuilt from a checkpoint written by the trainer (shared/train)."""
-    try:
-        import shared.model  # noqa: F401  (lands with the model issue; until then no checkpoint can load)
-    except ImportError:
-        raise RuntimeError("this build has no FS-Net model code (shared.model); cannot load a checkpoint") from None
-    raise RuntimeError("shared.model is present but fsnet_factory is not wired to it yet")
+    """The project's FS-Net from its checkpoint JSON and weights (shared/model checks format, preset, shapes)."""
+    from shared.model import build_model  # the network code loads with the first model, not with this module
+
+    module = build_model(model_json, weights, source=identity.origin)
+    config = module.config
+    info = ModelInfo(identity.version, identity.sha256, identity.origin, config.num_points, config.preset,
+                     config.rotation.name, tuple(config.categories), identity.crop)
+    return TorchPoseModel(module, info)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -21,6 +22,7 @@ from shared.messages import (
     ModelAnnouncement,
     ObjectAnnotation,
     PoseEstimate,
+    decode_frame,
     decode_pose_estimate,
     encode_frame,
     encode_model_announcement,
@@ -196,3 +198,29 @@ def test_fsnet_watch_shows_the_stream(server):
     out, err = watch.communicate(timeout=60)
     assert watch.returncode == 0, err
     assert "watched_cam" in out and "mug" in out and version in out
+
+
+def test_streaming_inference_on_frames_from_fsnet_render(tmp_path):
+    write_checkpoint(tmp_path / "runs" / "r", 1, seed=0)
+    settings = infer_settings(tmp_path, subscribe="fsnet/frames/**", stream_buffer=8)
+    frames_seen, poses = Collector(), Collector()
+    with running_server(settings) as server, client_session(server) as session:
+        session.declare_subscriber("fsnet/frames/render_test", frames_seen)
+        session.declare_subscriber("fsnet/poses/render_test", poses)
+        render = subprocess.run(
+            [sys.executable, "-m", "services", "render", "--frames", "3", "--fps", "4", "--source", "render_test",
+             "--max-objects", "3", "--zenoh-connect", server.zenoh_endpoint],
+            capture_output=True, text=True, timeout=180, env={**os.environ, "PYOPENGL_PLATFORM": "egl"})
+        assert render.returncode == 0, render.stderr[-2000:]
+        wait_for(lambda: len(poses.samples) == 3, timeout_s=30, what="a pose estimate per rendered frame")
+        frames = {f.meta.seq: f.meta for f in map(decode_frame, frames_seen.payloads())}
+        for estimate in map(decode_pose_estimate, poses.payloads()):
+            meta = frames[estimate.source_seq]
+            assert estimate.stamp_ns == meta.stamp_ns and estimate.frame_id == meta.frame_id
+            assert [(o.category, o.instance_id) for o in estimate.objects] == [
+                (a.category, a.instance_id) for a in meta.objects]
+            for obj, annotation in zip(estimate.objects, meta.objects, strict=True):
+                assert (obj.error is None) == (obj.translation_m is not None)
+                if annotation.bbox_xyxy is None:
+                    assert obj.error == "not visible in the frame (no 2D box)"
+        assert any(o.error is None for e in map(decode_pose_estimate, poses.payloads()) for o in e.objects)

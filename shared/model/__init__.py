@@ -1,0 +1,53 @@
+"""FS-Net with the flexible vector-based rotation representation (FVR): network, losses, checkpoints.
+
+``FSNet(config)`` (or ``config.setup()``) builds the network; ``model(points, category)`` returns an
+:class:`FSNetOutput`; ``model.loss(out, batch)`` the loss terms. docs/model.md describes the design.
+"""
+
+from shared.model.checkpoint import (
+    ModelCheckpointError,
+    PresetMismatchError,
+    build_model,
+    load_model,
+    model_json,
+    model_state,
+    save_model,
+)
+from shared.model.config import (
+    REPRESENTATIONS,
+    EncoderConfig,
+    FSNetConfig,
+    HeadsConfig,
+    LossConfig,
+    RotationConfig,
+)
+from shared.model.fsnet import FSNet, FSNetOutput
+from shared.model.losses import BATCH_KEYS, fsnet_loss
+from shared.model.presets import PRESETS, cpu_config, paper_config, preset_config
+from shared.model.representations import RotationRepresentation, make_representation
+
+__all__ = [
+    "BATCH_KEYS",
+    "PRESETS",
+    "REPRESENTATIONS",
+    "EncoderConfig",
+    "FSNet",
+    "FSNetConfig",
+    "FSNetOutput",
+    "HeadsConfig",
+    "LossConfig",
+    "ModelCheckpointError",
+    "PresetMismatchError",
+    "RotationConfig",
+    "RotationRepresentation",
+    "build_model",
+    "cpu_config",
+    "fsnet_loss",
+    "load_model",
+    "make_representation",
+    "model_json",
+    "model_state",
+    "paper_config",
+    "preset_config",
+    "save_model",
+]

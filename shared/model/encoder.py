@@ -1,0 +1,152 @@
+"""The 3DGC encoder and the per-point features it hands to the heads.
+
+The stack is the FS-Net / GPV-Pose one: surface conv -> conv (BN, ReLU) -> pool -> conv (BN, ReLU)
+-> conv (BN, ReLU) -> pool -> conv (no BN, no ReLU); the global feature is the max over points of
+the last map. The per-point feature of an original point is the concatenation of the five maps
+(coarse ones copied from the nearest coarse point) and the category one-hot, e.g.
+128 + 128 + 256 + 256 + 512 + 6 = 1286 channels in the paper preset.
+
+The fast path never builds that concatenation: :func:`first_layer` evaluates a Linear layer on it
+block by block, each block at its own resolution, and copies results instead of inputs. A coarse
+block of N/16 points costs N/16 rows of matmul instead of N. The reference path concatenates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn as nn
+
+from shared.model.config import EncoderConfig
+from shared.model.gcn3d import GraphConv, Impl, PointHierarchy, SurfaceConv, pool_features
+from shared.model.gcn_ops import gather_points
+
+
+@dataclass
+class PointFeatures:
+    """Per-point features kept at their own resolutions.
+
+    ``maps[m]`` is (B, N_r, C_m) at resolution ``resolution[m]``; ``up[r]`` (B, N) maps every original
+    point to its nearest point of resolution r (``None`` for r = 0); ``onehot`` is (B, n_categories).
+    """
+
+    maps: list[torch.Tensor]
+    resolution: list[int]
+    up: list[torch.Tensor | None]
+    onehot: torch.Tensor
+    global_feature: torch.Tensor  # (B, C_last): max over all points of the last map
+
+    @property
+    def channels(self) -> int:
+        """Width of the per-point feature: every map plus the one-hot."""
+        return sum(m.shape[-1] for m in self.maps) + self.onehot.shape[-1]
+
+    def rows(self, resolution: int, index: torch.Tensor | None) -> torch.Tensor | None:
+        """(B, M) indices into resolution r for the original points ``index`` (B, M); ``None``: all, identity."""
+        up = self.up[resolution]
+        if up is None:
+            return index
+        return up if index is None else up.gather(1, index)
+
+    def dense(self, index: torch.Tensor | None = None) -> torch.Tensor:
+        """The concatenated per-point feature (B, M, channels) of original points ``index`` (or all)."""
+        parts = []
+        for feature, res in zip(self.maps, self.resolution, strict=True):
+            rows = self.rows(res, index)
+            parts.append(feature if rows is None else gather_points(feature, rows))
+        M = parts[0].shape[1]
+        parts.append(self.onehot[:, None, :].expand(-1, M, -1))
+        return torch.cat(parts, dim=-1)
+
+    def map_at(self, m: int, index: torch.Tensor | None) -> torch.Tensor:
+        """Map ``m`` at original points ``index`` (B, M) -> (B, M, C_m)."""
+        rows = self.rows(self.resolution[m], index)
+        return self.maps[m] if rows is None else gather_points(self.maps[m], rows)
+
+
+def first_layer(linear: nn.Linear, features: PointFeatures, index: torch.Tensor | None,
+                extras: list[torch.Tensor], impl: Impl) -> torch.Tensor:
+    """``linear`` applied to [per-point feature, *extras] at original points ``index`` (B, M), or all.
+
+    Args:
+        linear: in_features = features.channels + sum of the extras' widths, columns in that order.
+        features: the encoder's output.
+        index: (B, M) int64 original-point indices, or ``None`` for all N points.
+        extras: per-sample vectors (B, C_e) appended to every point's input (e.g. a global feature).
+    Returns:
+        (B, M, out_features), before any activation.
+    """
+    if impl == "reference":
+        x = features.dense(index)
+        M = x.shape[1]
+        x = torch.cat([x, *[e[:, None, :].expand(-1, M, -1) for e in extras]], dim=-1)
+        return linear(x)
+    weight = linear.weight  # (out, in)
+    # Per-sample terms (one-hot, extras) are one small matmul, broadcast over the points.
+    col = sum(m.shape[-1] for m in features.maps)
+    per_sample = [features.onehot, *extras]
+    flat = torch.cat(per_sample, dim=-1)
+    out_sample = torch.addmm(linear.bias, flat, weight[:, col:col + flat.shape[-1]].t())  # (B, out)
+    M = features.maps[0].shape[1] if index is None else index.shape[1]
+    out = None
+    start = 0
+    m = 0
+    while m < len(features.maps):
+        # Maps at the same resolution are adjacent in the input: one matmul for the block.
+        res = features.resolution[m]
+        group = [features.maps[m]]
+        while m + len(group) < len(features.maps) and features.resolution[m + len(group)] == res:
+            group.append(features.maps[m + len(group)])
+        width = sum(g.shape[-1] for g in group)
+        w = weight[:, start:start + width].t()
+        rows = features.rows(res, index)
+        n_res = group[0].shape[1]
+        if rows is not None and n_res < M:
+            # Coarse: multiply the few coarse rows, then copy the results out.
+            x = group[0] if len(group) == 1 else torch.cat(group, dim=-1)
+            term = gather_points(x @ w, rows)
+        else:
+            x = [g if rows is None else gather_points(g, rows) for g in group]
+            term = (x[0] if len(x) == 1 else torch.cat(x, dim=-1)) @ w
+        out = term if out is None else out + term
+        start += width
+        m += len(group)
+    return out + out_sample[:, None, :]
+
+
+class GCN3DEncoder(nn.Module):
+    """Points (hierarchy) and one-hot (B, n_categories) -> :class:`PointFeatures`."""
+
+    def __init__(self, config: EncoderConfig) -> None:
+        super().__init__()
+        self.config = config
+        c1, c2, c3, c4 = config.channels
+        s = config.supports
+        self.surface = SurfaceConv(config.surface_channels, s)
+        self.conv1 = GraphConv(config.surface_channels, c1, s)
+        self.conv2 = GraphConv(c1, c2, s)
+        self.conv3 = GraphConv(c2, c3, s)
+        self.conv4 = GraphConv(c3, c4, s)
+        self.bn1 = nn.BatchNorm1d(c1)
+        self.bn2 = nn.BatchNorm1d(c2)
+        self.bn3 = nn.BatchNorm1d(c3)
+
+    @staticmethod
+    def _bn_relu(bn: nn.BatchNorm1d, x: torch.Tensor) -> torch.Tensor:
+        B, N, C = x.shape
+        return torch.relu(bn(x.reshape(B * N, C))).view(B, N, C)
+
+    def forward(self, hierarchy: PointHierarchy, onehot: torch.Tensor, impl: Impl) -> PointFeatures:
+        l0, l1, l2 = hierarchy.levels
+        be = hierarchy.backend
+        p = self.config.pool_neighbours
+        f0 = torch.relu(self.surface(l0, be, impl))
+        f1 = self._bn_relu(self.bn1, self.conv1(l0, f0, be, impl))
+        pooled1 = pool_features(f1, l0, hierarchy.kept[0], p, impl)
+        f2 = self._bn_relu(self.bn2, self.conv2(l1, pooled1, be, impl))
+        f3 = self._bn_relu(self.bn3, self.conv3(l1, f2, be, impl))
+        pooled2 = pool_features(f3, l1, hierarchy.kept[1], p, impl)
+        f4 = self.conv4(l2, pooled2, be, impl)
+        return PointFeatures(maps=[f0, f1, f2, f3, f4], resolution=[0, 0, 1, 1, 2], up=hierarchy.up,
+                             onehot=onehot, global_feature=f4.max(dim=1).values)

@@ -1,0 +1,134 @@
+"""FS-Net: 3DGC autoencoder, rotation decoders and residual PointNet in one module.
+
+CONVENTIONS
+- Input ``points`` (B, N, 3) float32, metres, camera frame, not centred (the object crop, object
+  plus background); ``category`` (B,) int64 index into ``config.categories``.
+- Output poses are R_cam_from_obj ``rotation`` (B, 3, 3), ``translation_m`` (B, 3) camera frame
+  (the object box centre), ``size_m`` (B, 3) the tight box extents along object X, Y, Z.
+- The network subtracts the mean of the input points first (numerics only: 3DGC sees unit
+  directions and neighbour graphs, so its features do not depend on a shift or uniform scale).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from shared.model.config import FSNetConfig
+from shared.model.encoder import GCN3DEncoder
+from shared.model.gcn3d import Impl, build_hierarchy
+from shared.model.gcn_ops import Backend, default_backend, gather_points
+from shared.model.heads import ReconstructionHead, ResidualPointNet, RotationHead, SegmentationHead
+from shared.model.losses import LossTerms, fsnet_loss
+from shared.model.representations import make_representation
+from shared.model.selection import select_object_points
+
+
+@dataclass
+class FSNetOutput:
+    """Everything the model predicts for a batch (B objects, N input points, M head points, D raw dims)."""
+
+    seg_logits: torch.Tensor  # (B, N, 2) background / object
+    object_index: torch.Tensor  # (B, M) int64: the input points the heads used
+    object_count: torch.Tensor  # (B,) int64: points marked object (mask used for the heads)
+    fallback: torch.Tensor  # (B,) bool: too few marked, the most object-like points were used
+    centre_m: torch.Tensor  # (B, 3) camera frame: mean of the segmented points
+    reconstruction: torch.Tensor  # (B, M, 3) metres, camera axes, relative to the object centre
+    rotation_raw: torch.Tensor  # (B, D) the representation's raw prediction
+    rotation: torch.Tensor  # (B, 3, 3) proper, R_cam_from_obj
+    translation_residual: torch.Tensor  # (B, 3) length units: translation minus centre_m
+    size_residual: torch.Tensor  # (B, 3) length units: size minus the category mean size
+    translation_m: torch.Tensor  # (B, 3) camera frame
+    size_m: torch.Tensor  # (B, 3) metres, >= 1 mm
+    green_vector: torch.Tensor | None  # (B, 3) camera frame, FVR / R6D: end minus start (length ~ L_g)
+    red_vector: torch.Tensor | None  # (B, 3) camera frame, FVR / R6D (length ~ L_r)
+
+    def detach(self) -> FSNetOutput:
+        return FSNetOutput(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name).detach()
+                              for f in fields(self)})
+
+
+class FSNet(nn.Module):
+    """The network a :class:`FSNetConfig` describes. ``impl='reference'``: the eager baseline, same weights."""
+
+    def __init__(self, config: FSNetConfig, impl: Impl = "fast") -> None:
+        super().__init__()
+        self.config = config
+        self.impl: Impl = impl
+        n_cat = len(config.categories)
+        sym = torch.tensor([c in config.symmetric_categories for c in config.categories])
+        self.representation = make_representation(config.rotation, sym)
+        self.register_buffer("mean_size_m", torch.tensor(config.mean_size_m, dtype=torch.float32), persistent=False)
+        enc = config.encoder
+        self.encoder = GCN3DEncoder(enc)
+        point_channels = enc.surface_channels + sum(enc.channels[:3]) + enc.channels[3] + n_cat
+        global_channels = enc.channels[3]
+        h = config.heads
+        self.segmentation_head = SegmentationHead(point_channels, global_channels, h.seg_channels)
+        self.reconstruction_head = ReconstructionHead(point_channels, global_channels, h.rec_channels)
+        self.rotation_head = RotationHead(point_channels, h.rot_point_channels, h.rot_global_channels,
+                                     self.representation.groups, h.dropout)
+        self.residual_head = ResidualPointNet(h.residual_point_channels, h.residual_global_channels, n_cat, h.dropout)
+
+    def kernel_backend(self, device: torch.device) -> Backend:
+        """The 3DGC kernels this model uses on ``device`` (``native`` C++ on CPU when built, else ``torch``)."""
+        return default_backend(device)
+
+    def forward(self, points: torch.Tensor, category: torch.Tensor, object_mask: torch.Tensor | None = None,
+                generator: torch.Generator | None = None) -> FSNetOutput:
+        """Predict pose, size, segmentation and reconstruction.
+
+        Args:
+            points: (B, N, 3) float32, metres, camera frame, not centred.
+            category: (B,) int64 category indices.
+            object_mask: optional (B, N) bool/int: the points the pose heads use (training passes the
+                ground-truth ``seg``); ``None`` uses the segmentation head's own prediction.
+            generator: draws pooling subsets and the head points; ``None`` uses the global RNG in
+                training and a generator seeded with ``config.eval_seed`` in eval mode (repeatable).
+        """
+        cfg = self.config
+        B, N, _ = points.shape
+        if N // cfg.encoder.pool_rate**2 < 2 or N <= cfg.encoder.neighbours:
+            raise ValueError(f"{N} points are too few for this network (k={cfg.encoder.neighbours}, two poolings "
+                             f"by {cfg.encoder.pool_rate}); the preset samples {cfg.num_points}")
+        if category.shape != (B,):
+            raise ValueError(f"category must be (B,) = ({B},), got {tuple(category.shape)}")
+        if generator is None and not self.training:
+            generator = torch.Generator(device=points.device).manual_seed(cfg.eval_seed)
+        unit = cfg.loss.length_unit_m
+        origin = points.mean(dim=1, keepdim=True)
+        x = points - origin
+        onehot = F.one_hot(category, len(cfg.categories)).to(points.dtype)
+        backend = self.kernel_backend(points.device)
+        hierarchy = build_hierarchy(x, cfg.encoder.neighbours, cfg.encoder.pool_rate, backend, generator)
+        features = self.encoder(hierarchy, onehot, self.impl)
+
+        seg_logits = self.segmentation_head(features, self.impl)
+        mask = seg_logits.argmax(dim=-1) == 1 if object_mask is None else object_mask.bool()
+        score = seg_logits[..., 1] - seg_logits[..., 0]
+        selection = select_object_points(x, mask, score, cfg.head_points, cfg.min_object_points, generator)
+        index = selection.index
+
+        object_global = features.map_at(len(features.maps) - 1, index).max(dim=1).values
+        reconstruction = self.reconstruction_head(features, index, object_global, self.impl) * unit
+        rotation_raw = self.rotation_head(features, index, self.impl)
+        local = (gather_points(x, index) - selection.centre[:, None, :]) / unit
+        residual = self.residual_head(local, onehot)
+        t_res, s_res = residual[:, :3], residual[:, 3:]
+        centre = selection.centre + origin[:, 0]
+        rotation = self.representation.decode(rotation_raw, category)
+        vectors = self.representation.vectors(rotation_raw)
+        return FSNetOutput(
+            seg_logits=seg_logits, object_index=index, object_count=selection.count, fallback=selection.fallback,
+            centre_m=centre, reconstruction=reconstruction, rotation_raw=rotation_raw, rotation=rotation,
+            translation_residual=t_res, size_residual=s_res, translation_m=centre + t_res * unit,
+            size_m=(self.mean_size_m.to(points.dtype)[category] + s_res * unit).clamp_min(1e-3),
+            green_vector=None if vectors is None else vectors[0], red_vector=None if vectors is None else vectors[1],
+        )
+
+    def loss(self, out: FSNetOutput, batch: dict[str, torch.Tensor]) -> LossTerms:
+        """Named loss terms and their weighted ``total`` (see :func:`shared.model.losses.fsnet_loss`)."""
+        return fsnet_loss(self.config, self.representation, self.mean_size_m, out, batch)

@@ -1,0 +1,313 @@
+"""3D graph convolution (3DGC) primitives: neighbours, directions and the neighbour aggregation.
+
+CONVENTIONS
+- Points are ``(B, N, 3)`` float tensors in any metric frame; 3DGC only ever sees differences of
+  points normalised to unit length, so everything here is invariant to a shift and a positive
+  uniform scale of the input (up to floating point and ties between equal distances).
+- Neighbour lists are ``(B, N, K)`` int64 indices into the same sample's points, nearest first,
+  never containing the point itself (``exclude_self``); ties keep the lower index.
+- Support directions are ``(3, S * C)``: column ``s * C + c`` is support ``s`` of output channel ``c``
+  (the layout of the public gcn3d.py). They are normalised by the caller.
+- The aggregation of one graph convolution is, for every point ``i`` and output channel ``c``::
+
+      out[b, i, c] = centre[b, i, c] + sum_s max_j relu(d_ij . u_sc) * f[b, nbr_ij, s * C + c]
+
+  with ``d_ij`` the unit direction from point ``i`` to its neighbour ``j``. The surface convolution
+  is the same with ``f = 1`` and no centre term.
+- No gradient flows into point coordinates or directions: they are data, not learned.
+
+Three implementations of the aggregation compute the same function:
+``gcn_aggregate_reference`` materialises every ``(B, N, K, S * C)`` tensor like the public
+gcn3d.py (the benchmark's baseline, and the ground truth of the tests); ``native`` is the fused
+C++ kernel (CPU, float32/float64); ``torch`` loops over the K neighbours keeping a running maximum
+(any device, the CUDA path and the CPU fallback). Both fast ones store only the arg-max neighbour
+(uint8) for the backward pass.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from typing import Literal
+
+import torch
+
+from shared.model.native import load_kernels
+
+Backend = Literal["native", "torch"]
+_NATIVE_DTYPES = {torch.float32: "f32", torch.float64: "f64"}
+
+
+def native_available() -> bool:
+    """Whether the fused C++ kernels built and loaded on this machine."""
+    return load_kernels() is not None
+
+
+def default_backend(device: torch.device) -> Backend:
+    """``native`` on a CPU where the kernels built, else ``torch``."""
+    return "native" if device.type == "cpu" and native_available() else "torch"
+
+
+def _ptr(t: torch.Tensor | None) -> ctypes.c_void_p | None:
+    return None if t is None else ctypes.c_void_p(t.data_ptr())
+
+
+def _native_fn(name: str, dtype: torch.dtype):
+    lib = load_kernels()
+    if lib is None:
+        raise RuntimeError("native 3DGC kernels are not available on this machine")
+    return getattr(lib, f"fsnet_{name}_{_NATIVE_DTYPES[dtype]}")
+
+
+def _use_native(backend: Backend, *tensors: torch.Tensor) -> bool:
+    if backend != "native":
+        return False
+    t = tensors[0]
+    if t.device.type != "cpu" or t.dtype not in _NATIVE_DTYPES:
+        raise ValueError(f"the native backend needs CPU float32/float64 tensors, got {t.device} {t.dtype}")
+    return True
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Neighbours and directions
+# ---------------------------------------------------------------------------------------------------------
+
+def knn_indices(query: torch.Tensor, ref: torch.Tensor, k: int, exclude_self: bool,
+                backend: Backend = "torch") -> torch.Tensor:
+    """The ``k`` nearest reference points of every query point.
+
+    Args:
+        query: (B, Nq, 3) float points.
+        ref: (B, Nr, 3) float points, same dtype and device. With ``exclude_self`` the query must be
+            the reference set itself (``Nq == Nr``) and point ``i`` is never its own neighbour.
+        k: neighbours per point, ``k <= Nr - exclude_self``.
+    Returns:
+        (B, Nq, k) int64 indices into ``ref``, nearest first.
+    """
+    B, Nq, _ = query.shape
+    Nr = ref.shape[1]
+    if exclude_self and Nq != Nr:
+        raise ValueError("exclude_self needs the query set to be the reference set")
+    if not 1 <= k <= Nr - int(exclude_self):
+        raise ValueError(f"cannot take {k} neighbours among {Nr} points (exclude_self={exclude_self})")
+    with torch.no_grad():
+        if _use_native(backend, query):
+            q = query.detach().contiguous()
+            r = ref.detach().contiguous()
+            out = torch.empty(B, Nq, k, dtype=torch.int64)
+            _native_fn("knn", q.dtype)(_ptr(q), _ptr(r), B, Nq, Nr, k, int(exclude_self), _ptr(out),
+                                       torch.get_num_threads())
+            return out
+        # Explicit differences, not the |a|^2 + |b|^2 - 2ab expansion: exact for nearby points.
+        dist = torch.cdist(query, ref, compute_mode="donot_use_mm_for_euclid_dist")
+        if exclude_self:
+            dist.diagonal(dim1=1, dim2=2).fill_(float("inf"))
+        return dist.topk(k, dim=-1, largest=False, sorted=True).indices
+
+
+def gather_points(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``values[b, index[b, ...]]``: (B, N, C) gathered by (B, ...) int64 indices -> (B, ..., C)."""
+    B, _, C = values.shape
+    flat = index.reshape(B, -1)
+    out = values.gather(1, flat.unsqueeze(-1).expand(-1, -1, C))
+    return out.view(*index.shape, C)
+
+
+def neighbour_directions(points: torch.Tensor, nbr: torch.Tensor) -> torch.Tensor:
+    """Unit directions from each point to its neighbours.
+
+    Args:
+        points: (B, N, 3) float.
+        nbr: (B, N, K) int64 neighbour indices.
+    Returns:
+        (B, N, K, 3), same dtype; a neighbour at the same position (a duplicate point) gives the zero
+        vector, whose cosine with every support is 0.
+    """
+    with torch.no_grad():
+        diff = gather_points(points, nbr) - points.unsqueeze(2)
+        return torch.nn.functional.normalize(diff, dim=-1, eps=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Aggregation: reference (materialising) implementation
+# ---------------------------------------------------------------------------------------------------------
+
+def gcn_aggregate_reference(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor,
+                            linear_out: torch.Tensor | None, channels: int) -> torch.Tensor:
+    """3DGC aggregation written like the public gcn3d.py: every neighbour tensor is materialised.
+
+    Args:
+        dirs: (B, N, K, 3) unit neighbour directions.
+        nbr: (B, N, K) int64 neighbour indices.
+        support: (3, S * C) unit support directions.
+        linear_out: (B, N, (S + 1) * C) output of the layer's linear map (centre channels first), or
+            ``None`` for the surface convolution.
+        channels: C.
+    Returns:
+        (B, N, C).
+    """
+    B, N, K, _ = dirs.shape
+    S = support.shape[1] // channels
+    theta = torch.relu(dirs @ support)  # (B, N, K, S*C)
+    if linear_out is None:
+        return theta.view(B, N, K, S, channels).max(dim=2).values.sum(dim=2)
+    centre = linear_out[..., :channels]
+    batch = torch.arange(B, device=nbr.device).view(B, 1, 1)
+    neighbour_support = linear_out[..., channels:][batch, nbr]  # (B, N, K, S*C)
+    activation = (theta * neighbour_support).view(B, N, K, S, channels)
+    return centre + activation.max(dim=2).values.sum(dim=2)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Aggregation: fast implementations (one autograd.Function, two kernels)
+# ---------------------------------------------------------------------------------------------------------
+
+def _torch_forward(dirs, nbr, support, linear_out, channels):
+    B, N, K, _ = dirs.shape
+    SC = support.shape[1]
+    S = SC // channels
+    best = None
+    arg = torch.zeros(B, N, SC, dtype=torch.uint8, device=dirs.device)
+    feat = None if linear_out is None else linear_out[..., channels:]
+    for j in range(K):
+        v = torch.relu(dirs[:, :, j] @ support)  # (B, N, S*C)
+        if feat is not None:
+            v = v * gather_points(feat, nbr[:, :, j])
+        if best is None:
+            best = v
+        else:
+            better = v > best
+            best = torch.where(better, v, best)
+            arg.masked_fill_(better, j)
+    out = best.view(B, N, S, channels).sum(dim=2)
+    if linear_out is not None:
+        out = out + linear_out[..., :channels]
+    return out, arg
+
+
+def _torch_backward(dirs, nbr, support, linear_out, channels, grad_out, arg, need_feat):
+    B, N, K, _ = dirs.shape
+    SC = support.shape[1]
+    S = SC // channels
+    g = grad_out.repeat(1, 1, S)  # (B, N, S*C): d out[c] / d best[s*C + c] = 1
+    grad_support = torch.zeros_like(support)
+    grad_feat = torch.zeros(B, N, SC, dtype=grad_out.dtype, device=grad_out.device) if need_feat else None
+    feat = None if linear_out is None else linear_out[..., channels:]
+    for j in range(K):
+        t = dirs[:, :, j] @ support
+        active = (arg == j) & (t > 0)
+        gj = torch.where(active, g, torch.zeros((), dtype=g.dtype, device=g.device))
+        if feat is None:
+            weight = gj
+        else:
+            fj = gather_points(feat, nbr[:, :, j])
+            weight = gj * fj
+            if grad_feat is not None:
+                index = nbr[:, :, j].unsqueeze(-1).expand(-1, -1, SC)
+                grad_feat.scatter_add_(1, index, gj * t)
+        grad_support += torch.einsum("bnd,bns->ds", dirs[:, :, j], weight)
+    if not need_feat:
+        return None, grad_support
+    return torch.cat([grad_out, grad_feat], dim=-1), grad_support
+
+
+def _native_forward(dirs, nbr, support, linear_out, channels):
+    B, N, K, _ = dirs.shape
+    SC = support.shape[1]
+    S = SC // channels
+    dtype = dirs.dtype
+    out = torch.empty(B, N, channels, dtype=dtype)
+    arg = torch.empty(B, N, SC, dtype=torch.uint8)
+    if linear_out is None:
+        feat = centre = None
+        stride = 0
+    else:
+        if linear_out.stride(-1) != 1 or linear_out.stride(1) != linear_out.shape[-1] \
+                or linear_out.stride(0) != N * linear_out.shape[-1]:
+            linear_out = linear_out.contiguous()
+        stride = linear_out.shape[-1]
+        centre = linear_out
+        feat = linear_out[..., channels:]
+    _native_fn("gcn_forward", dtype)(_ptr(dirs), _ptr(nbr), _ptr(support), _ptr(feat), _ptr(centre), stride,
+                                     B, N, K, S, channels, _ptr(out), _ptr(arg), torch.get_num_threads())
+    return out, arg
+
+
+def _native_backward(dirs, nbr, support, linear_out, channels, grad_out, arg, need_feat):
+    B, N, K, _ = dirs.shape
+    SC = support.shape[1]
+    S = SC // channels
+    dtype = dirs.dtype
+    grad_support = torch.empty_like(support)
+    grad_linear = None
+    feat = None
+    stride = 0
+    if linear_out is not None:
+        linear_out = linear_out.contiguous()
+        stride = linear_out.shape[-1]
+        feat = linear_out[..., channels:]
+        if need_feat:
+            grad_linear = torch.empty_like(linear_out)
+    grad_centre = grad_linear
+    grad_feat = None if grad_linear is None else grad_linear[..., channels:]
+    _native_fn("gcn_backward", dtype)(_ptr(dirs), _ptr(nbr), _ptr(support), _ptr(feat), stride, B, N, K, S,
+                                      channels, _ptr(grad_out.contiguous()), _ptr(arg), _ptr(grad_centre),
+                                      _ptr(grad_feat), _ptr(grad_support), torch.get_num_threads())
+    return grad_linear, grad_support
+
+
+class _Aggregate(torch.autograd.Function):
+    """The aggregation with a custom backward that needs only the arg-max neighbour per output."""
+
+    @staticmethod
+    def forward(ctx, dirs, nbr, support, linear_out, channels, backend):
+        run = _native_forward if backend == "native" else _torch_forward
+        with torch.no_grad():
+            out, arg = run(dirs, nbr, support, linear_out, channels)
+        ctx.save_for_backward(dirs, nbr, support, linear_out, arg)
+        ctx.channels = channels
+        ctx.backend = backend
+        ctx.has_linear = linear_out is not None
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        dirs, nbr, support, linear_out, arg = ctx.saved_tensors
+        if not ctx.has_linear:
+            linear_out = None
+        need_feat = linear_out is not None and ctx.needs_input_grad[3]
+        run = _native_backward if ctx.backend == "native" else _torch_backward
+        with torch.no_grad():
+            grad_linear, grad_support = run(dirs, nbr, support, linear_out, ctx.channels, grad_out, arg,
+                                            need_feat)
+        return None, None, grad_support, grad_linear, None, None
+
+
+def gcn_aggregate(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor, linear_out: torch.Tensor | None,
+                  channels: int, backend: Backend) -> torch.Tensor:
+    """The 3DGC aggregation without materialising ``(B, N, K, S * C)`` tensors (see the module docstring).
+
+    Args:
+        dirs: (B, N, K, 3) unit neighbour directions (no gradient).
+        nbr: (B, N, K) int64 neighbour indices, ``K <= 255``.
+        support: (3, S * C) unit support directions.
+        linear_out: (B, N, (S + 1) * C) centre channels then support channels, or ``None`` (surface conv).
+        channels: C.
+        backend: ``native`` (CPU float32/float64) or ``torch`` (any device).
+    Returns:
+        (B, N, C), differentiable in ``support`` and ``linear_out``.
+    """
+    if dirs.shape[2] > 255:
+        raise ValueError("at most 255 neighbours (the arg-max is stored as uint8)")
+    if support.shape[1] % channels:
+        raise ValueError(f"support has {support.shape[1]} columns, not a multiple of {channels} channels")
+    if linear_out is not None and linear_out.shape[-1] != channels + support.shape[1]:
+        raise ValueError(f"linear_out has {linear_out.shape[-1]} channels, expected {channels + support.shape[1]}")
+    dtype = support.dtype if linear_out is None else linear_out.dtype
+    if _use_native(backend, dirs):
+        dirs = dirs.to(dtype).contiguous()
+        support = support.contiguous()
+        nbr = nbr.contiguous()
+    else:
+        dirs = dirs.to(dtype)
+        support = support.to(dtype)
+    return _Aggregate.apply(dirs, nbr, support, linear_out, channels, backend)

@@ -1,0 +1,297 @@
+"""Rotation representations behind one interface: what the rotation decoders regress, and back.
+
+CONVENTIONS
+- ``R`` is R_cam_from_obj, ``(B, 3, 3)``, in the conventions of docs/conventions.md.
+- A representation's raw prediction is ``(B, D)``; ``groups`` splits D into the sub-terms that get
+  their own decoder in the decoupled form (one group of D in the joint form).
+- ``encode`` returns the regression target and a ``(B, D)`` mask of the entries that are defined:
+  for an object symmetric about Y the red vector (and every other quantity that depends on the
+  rotation about Y) is undefined. Vector representations mask those entries; the others regress the
+  canonical member of the symmetry class (``symmetric_canonical_rotation``), which is defined.
+- ``decode`` recovers a proper rotation from any raw prediction (noisy, unnormalised, non-orthogonal
+  vectors); categories symmetric about Y use the green vector only.
+- FVR canonical vectors (object frame): ``a_g = L_g Q e_y``, ``a_r = L_r Q e_x`` with
+  ``Q = Rx(theta_r) Ry(theta_g)`` (docs/model.md derives this from the paper's definition). Their
+  camera-frame images ``R a_g`` and ``R a_r`` are the green and red vectors.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+
+import torch
+import torch.nn.functional as F
+
+from shared.model.config import RotationConfig
+from shared.model.rotation_ops import (
+    axis_angle_to_matrix,
+    euler_zyx_to_matrix,
+    matrix_to_axis_angle,
+    matrix_to_euler_zyx,
+    matrix_to_quaternion_xyzw,
+    nearest_rotation,
+    procrustes_rotation,
+    quaternion_xyzw_to_matrix,
+    rotation_from_y_axis,
+    symmetric_canonical_rotation,
+)
+
+_EPS = 1e-12
+
+
+class RotationRepresentation(ABC):
+    """One rotation representation. ``symmetric_category`` is (n_categories,) bool, in category order."""
+
+    name: str
+    groups: tuple[int, ...]
+    has_vectors = False  # predicts green/red vectors (FVR, R6D)
+
+    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
+        self.config = config
+        self.symmetric_category = symmetric_category.bool().cpu()
+
+    @property
+    def dim(self) -> int:
+        return sum(self.groups)
+
+    def category_symmetric(self, category: torch.Tensor) -> torch.Tensor:
+        """(B,) int64 category indices -> (B,) bool: symmetric about Y by category."""
+        return self.symmetric_category.to(category.device)[category]
+
+    def sample_symmetric(self, category: torch.Tensor, symmetric: torch.Tensor) -> torch.Tensor:
+        """(B,) bool: the sample's own flag (a mug with its handle hidden) or its category's."""
+        return symmetric.bool() | self.category_symmetric(category)
+
+    @abstractmethod
+    def encode(self, rotation: torch.Tensor, category: torch.Tensor, symmetric: torch.Tensor
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Target and mask, both (B, D), from rotations (B, 3, 3), categories (B,) and per-sample symmetry (B,)."""
+
+    @abstractmethod
+    def decode(self, raw: torch.Tensor, category: torch.Tensor) -> torch.Tensor:
+        """Proper rotations (B, 3, 3) from raw predictions (B, D) and categories (B,)."""
+
+    def vectors(self, raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Predicted green and red vectors (B, 3) each, camera frame, for representations that have them."""
+        return None
+
+
+def _full_mask(target: torch.Tensor) -> torch.Tensor:
+    return torch.ones_like(target, dtype=torch.bool)
+
+
+def _canonical_if(rotation: torch.Tensor, symmetric: torch.Tensor) -> torch.Tensor:
+    return torch.where(symmetric[:, None, None], symmetric_canonical_rotation(rotation), rotation)
+
+
+def _two_vector_rotation(green: torch.Tensor, red: torch.Tensor, green_obj: torch.Tensor, red_obj: torch.Tensor,
+                         green_only: torch.Tensor) -> torch.Tensor:
+    """Procrustes on unit directions (both vectors weigh the same, whatever their lengths), or green only."""
+    cam = torch.stack([F.normalize(green, dim=-1, eps=_EPS), F.normalize(red, dim=-1, eps=_EPS)], 1)
+    obj = torch.stack([green_obj, red_obj], 0).expand(green.shape[0], 2, 3).to(green)
+    both = procrustes_rotation(obj, cam)
+    return torch.where(green_only[:, None, None], rotation_from_y_axis(green), both)
+
+
+class FlexibleVectorRotation(RotationRepresentation):
+    """FVR: green and red vectors, each a (start, end) pair, raw = [g_start, g_end, r_start, r_end]."""
+
+    name = "fvr"
+    has_vectors = True
+
+    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
+        super().__init__(config, symmetric_category)
+        self.groups = (6, 6) if config.decoupled else (12,)
+        q = fvr_frame(config.theta_r_deg, config.theta_g_deg)
+        self.green_unit = q[:, 1]  # Q e_y
+        self.red_unit = q[:, 0]  # Q e_x
+        self.green_tilted = abs(math.remainder(config.theta_r_deg, 360.0)) > 1e-9
+
+    def canonical_vectors(self, category: torch.Tensor, dtype: torch.dtype = torch.float64
+                          ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Object-frame green and red vectors (B, 3) each; categories symmetric about Y keep green on +Y."""
+        device = category.device
+        g_tilt = self.green_unit.to(device, dtype)
+        e_y = torch.tensor([0.0, 1.0, 0.0], dtype=dtype, device=device)
+        sym = self.category_symmetric(category)[:, None]
+        green = self.config.length_g * torch.where(sym, e_y, g_tilt)
+        red = self.config.length_r * self.red_unit.to(device, dtype).expand_as(green)
+        return green, red
+
+    def encode(self, rotation, category, symmetric):
+        symmetric = self.sample_symmetric(category, symmetric)
+        green_obj, red_obj = self.canonical_vectors(category, rotation.dtype)
+        green = (rotation @ green_obj[..., None])[..., 0]
+        red = (rotation @ red_obj[..., None])[..., 0]
+        zero = torch.zeros_like(green)
+        target = torch.cat([zero, green, zero, red], -1)
+        # Red is undefined for every object symmetric about Y; a tilted green too, for a sample whose
+        # category keeps it tilted (a mug whose handle is hidden).
+        red_ok = ~symmetric
+        green_ok = ~(symmetric & ~self.category_symmetric(category)) if self.green_tilted else torch.ones_like(red_ok)
+        mask = torch.cat([green_ok[:, None].expand(-1, 6), red_ok[:, None].expand(-1, 6)], -1)
+        return target, mask
+
+    def vectors(self, raw):
+        return raw[:, 3:6] - raw[:, 0:3], raw[:, 9:12] - raw[:, 6:9]
+
+    def decode(self, raw, category):
+        green, red = self.vectors(raw)
+        g_obj, r_obj = self.green_unit.to(raw), self.red_unit.to(raw)
+        return _two_vector_rotation(green, red, g_obj, r_obj, self.category_symmetric(category))
+
+
+class Rotation6D(RotationRepresentation):
+    """R6D (Zhou et al.): raw = [R e_x, R e_y]; FVR with zero start points, theta = 0 and L = 1."""
+
+    name = "r6d"
+    has_vectors = True
+
+    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
+        super().__init__(config, symmetric_category)
+        self.groups = (3, 3) if config.decoupled else (6,)
+
+    def encode(self, rotation, category, symmetric):
+        symmetric = self.sample_symmetric(category, symmetric)
+        target = torch.cat([rotation[..., :, 0], rotation[..., :, 1]], -1)
+        mask = torch.cat([(~symmetric)[:, None].expand(-1, 3), torch.ones_like(target[:, 3:], dtype=torch.bool)], -1)
+        return target, mask
+
+    def vectors(self, raw):
+        return raw[:, 3:6], raw[:, 0:3]
+
+    def decode(self, raw, category):
+        green, red = self.vectors(raw)
+        e = torch.eye(3, dtype=raw.dtype, device=raw.device)
+        return _two_vector_rotation(green, red, e[1], e[0], self.category_symmetric(category))
+
+
+class QuaternionRotation(RotationRepresentation):
+    """Unit quaternion (x, y, z, w), target with w >= 0; decoupled: one decoder per component."""
+
+    name = "quaternion"
+
+    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
+        super().__init__(config, symmetric_category)
+        self.groups = (1, 1, 1, 1) if config.decoupled else (4,)
+
+    def encode(self, rotation, category, symmetric):
+        symmetric = self.sample_symmetric(category, symmetric)
+        target = matrix_to_quaternion_xyzw(_canonical_if(rotation, symmetric))
+        return target, _full_mask(target)
+
+    def decode(self, raw, category):
+        return quaternion_xyzw_to_matrix(raw)
+
+
+class EulerRotation(RotationRepresentation):
+    """Z-Y-X Euler angles (yaw, pitch, roll) in radians; decoupled: one decoder per angle."""
+
+    name = "euler"
+
+    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
+        super().__init__(config, symmetric_category)
+        self.groups = (1, 1, 1) if config.decoupled else (3,)
+
+    def encode(self, rotation, category, symmetric):
+        symmetric = self.sample_symmetric(category, symmetric)
+        target = matrix_to_euler_zyx(_canonical_if(rotation, symmetric))
+        return target, _full_mask(target)
+
+    def decode(self, raw, category):
+        return euler_zyx_to_matrix(raw)
+
+
+class AxisAngleRotation(RotationRepresentation):
+    """Joint: axis * angle (3). Decoupled, as in the paper: unit axis (3) and angle (1) apart."""
+
+    name = "axis_angle"
+
+    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
+        super().__init__(config, symmetric_category)
+        self.groups = (3, 1) if config.decoupled else (3,)
+
+    def encode(self, rotation, category, symmetric):
+        symmetric = self.sample_symmetric(category, symmetric)
+        aa = matrix_to_axis_angle(_canonical_if(rotation, symmetric))
+        if not self.config.decoupled:
+            return aa, _full_mask(aa)
+        angle = aa.norm(dim=-1, keepdim=True)
+        # The axis of the identity is arbitrary; +Z keeps the target finite.
+        z = torch.tensor([0.0, 0.0, 1.0], dtype=aa.dtype, device=aa.device).expand_as(aa)
+        axis = torch.where(angle > 1e-9, aa / angle.clamp_min(_EPS), z)
+        target = torch.cat([axis, angle], -1)
+        return target, _full_mask(target)
+
+    def decode(self, raw, category):
+        if not self.config.decoupled:
+            return axis_angle_to_matrix(raw)
+        return axis_angle_to_matrix(F.normalize(raw[:, :3], dim=-1, eps=_EPS) * raw[:, 3:4])
+
+
+class MatrixRotation(RotationRepresentation):
+    """The 9 entries of R (row-major); recovered as the nearest rotation (SVD)."""
+
+    name = "matrix"
+    groups = (9,)
+
+    def encode(self, rotation, category, symmetric):
+        symmetric = self.sample_symmetric(category, symmetric)
+        target = _canonical_if(rotation, symmetric).reshape(-1, 9)
+        return target, _full_mask(target)
+
+    def decode(self, raw, category):
+        return nearest_rotation(raw.view(-1, 3, 3))
+
+
+class CornerRotation(RotationRepresentation):
+    """The 8 corners of the cube [-h, h]^3 rotated by R (G2L-Net's 3D representation), raw = (8 x 3)."""
+
+    name = "corners"
+    groups = (24,)
+
+    def canonical_corners(self, like: torch.Tensor) -> torch.Tensor:
+        """(8, 3) in the corner order of docs/conventions.md (index 4 ix + 2 iy + iz)."""
+        signs = torch.tensor([[ix, iy, iz] for ix in (-1, 1) for iy in (-1, 1) for iz in (-1, 1)],
+                             dtype=like.dtype, device=like.device)
+        return self.config.corner_half_extent * signs
+
+    def encode(self, rotation, category, symmetric):
+        symmetric = self.sample_symmetric(category, symmetric)
+        corners = self.canonical_corners(rotation) @ _canonical_if(rotation, symmetric).transpose(-1, -2)
+        target = corners.reshape(-1, 24)
+        return target, _full_mask(target)
+
+    def decode(self, raw, category):
+        pred = raw.view(-1, 8, 3)
+        pred = pred - pred.mean(dim=1, keepdim=True)  # the canonical corners are centred
+        canon = self.canonical_corners(raw).expand_as(pred)
+        return procrustes_rotation(canon, pred)
+
+
+_CLASSES: dict[str, type[RotationRepresentation]] = {
+    cls.name: cls for cls in (FlexibleVectorRotation, Rotation6D, QuaternionRotation, EulerRotation,
+                              AxisAngleRotation, MatrixRotation, CornerRotation)
+}
+
+
+def fvr_frame(theta_r_deg: float, theta_g_deg: float) -> torch.Tensor:
+    """``Q = Rx(theta_r) Ry(theta_g)`` (3, 3) float64: its Y and X columns are FVR's canonical directions.
+
+    Tilting green (+Y) by theta_r about red (+X), then turning red by theta_g about the tilted green,
+    is the same as ``Rx(theta_r) Ry(theta_g)``: Rot(Rx e_y, a) Rx = Rx Ry(a).
+    """
+    tr, tg = math.radians(theta_r_deg), math.radians(theta_g_deg)
+    rx = torch.tensor([[1, 0, 0], [0, math.cos(tr), -math.sin(tr)], [0, math.sin(tr), math.cos(tr)]],
+                      dtype=torch.float64)
+    ry = torch.tensor([[math.cos(tg), 0, math.sin(tg)], [0, 1, 0], [-math.sin(tg), 0, math.cos(tg)]],
+                      dtype=torch.float64)
+    return rx @ ry
+
+
+def make_representation(config: RotationConfig, symmetric_category: torch.Tensor) -> RotationRepresentation:
+    """The representation named by ``config.name`` (see :data:`shared.model.config.REPRESENTATIONS`)."""
+    if config.name not in _CLASSES:
+        raise ValueError(f"unknown rotation representation {config.name!r}; one of {sorted(_CLASSES)}")
+    return _CLASSES[config.name](config, symmetric_category)

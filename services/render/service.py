@@ -72,5 +72,5 @@ def write_contact_sheet(root: Path, split: str) -> Path:
     count = min(CONTACT_SHEET_FRAMES, len(reader))
     frames = [reader[round(i * (len(reader) - 1) / max(count - 1, 1))] for i in range(count)]
     path = root / f"contact_sheet_{split}.png"
-    write_png_atomic(path, contact_sheet(frames))
+    write_png_atomic(path, contact_sheet(frames), compress_level=9)  # written once, looked at often
     return path

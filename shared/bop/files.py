@@ -47,10 +47,10 @@ def read_json(path: Path) -> Any:
         raise ValueError(f"BOP file {path} is not valid JSON ({e})") from None
 
 
-def write_png_atomic(path: Path, image: np.ndarray) -> None:
-    """Write (H, W) uint8/uint16 or (H, W, 3) uint8 as PNG (16-bit stays 16-bit)."""
+def write_png_atomic(path: Path, image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> None:
+    """Write (H, W) uint8/uint16 or (H, W, 3) uint8 as PNG (16-bit stays 16-bit); zlib level 0-9."""
     tmp = _temp_path(path)
-    Image.fromarray(image).save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+    Image.fromarray(image).save(tmp, format="PNG", compress_level=compress_level)
     os.replace(tmp, path)
 
 

@@ -31,12 +31,12 @@ def table_texture(rng: np.random.Generator, size: int = 128) -> np.ndarray:
     """A random table texture, (size, size, 3) uint8."""
     kind = TEXTURE_KINDS[rng.integers(len(TEXTURE_KINDS))]
     base = rng.uniform(0.15, 0.95, 3).astype(np.float32)
-    dark = base * rng.uniform(0.45, 0.8)
+    dark = base * rng.uniform(0.55, 0.85)
     v, u = np.mgrid[0:size, 0:size].astype(np.float32) / size
     if kind == "wood":
         warp = _smooth_noise(rng, size, 4) * rng.uniform(2.0, 6.0)
         rings = 0.5 + 0.5 * np.sin(2 * np.pi * (u * rng.uniform(4.0, 12.0) + warp))
-        img = _two_tone(rings ** 2, dark, base)
+        img = _two_tone(0.3 + 0.7 * rings ** 2, dark, base)
     elif kind == "tiles":
         n = int(rng.integers(2, 6))
         checker = ((np.floor(u * n) + np.floor(v * n)) % 2).astype(np.float32)

@@ -38,9 +38,32 @@ def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="debug l
 
 
 @app.command("eval")
-def evaluate() -> None:
-    """Evaluate a checkpoint on a BOP dataset with the NOCS metrics."""
-    raise fail("fsnet eval is not built yet (issue #6)", code=3)
+def evaluate(
+    data: Annotated[Path, typer.Option(help="BOP dataset folder (one that fsnet dataset wrote, or a public one)")],
+    checkpoint: Annotated[str, typer.Option(help="'default' (the shipped model), a checkpoint or a run folder")]
+    = "default",
+    out: Annotated[Path, typer.Option(help="report folder")] = Path("out/eval"),
+    boxes: Annotated[str, typer.Option(help="gt: ground-truth 2D boxes; jitter: boxes jittered like training")]
+    = "gt",
+    seed: Annotated[int, typer.Option(min=0, help="seed of point sampling and box jitter")] = 0,
+    max_frames: Annotated[int | None, typer.Option(min=1, help="evaluate only the first N frames")] = None,
+    overlays: Annotated[int, typer.Option(min=0, help="qualitative overlay images to draw")] = 8,
+) -> None:
+    """Evaluate a checkpoint on a BOP dataset: NOCS metrics done right, tables, plots and overlays."""
+    if boxes not in ("gt", "jitter"):
+        raise fail(f"--boxes {boxes!r}: use gt or jitter")
+    if not data.is_dir():
+        raise fail(f"--data {str(data)!r} is not a folder")
+    from shared.evaluation.run import evaluate_checkpoint
+    from shared.inference.checkpoints import ModelLoadError
+
+    try:
+        summary, files = evaluate_checkpoint(checkpoint, data, out, boxes=boxes, seed=seed, max_frames=max_frames,
+                                             n_overlays=overlays)
+    except (ModelLoadError, ValueError, FileNotFoundError) as e:
+        raise fail(str(e)) from None
+    typer.echo((out / "metrics.md").read_text())
+    typer.echo(f"wrote {len(files)} files to {out}")
 
 
 @app.command()

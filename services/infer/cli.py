@@ -39,7 +39,7 @@ def serve(
                                            "[FSNET_MODEL_NAME; *]")] = None,
     watch: Annotated[bool | None, typer.Option("--watch/--no-watch", show_default=False,
                                                help="reload when the checkpoint changes [FSNET_WATCH; on]")] = None,
-    torch_threads: Annotated[int | None, _opt("torch intra-op threads [FSNET_TORCH_THREADS]")] = None,
+    torch_threads: Annotated[int | None, _opt("torch intra-op threads [FSNET_TORCH_THREADS; cores - 1]")] = None,
 ) -> None:
     """Serve POST /estimate over HTTP and stream poses over zenoh. FSNET_API_KEY requires a bearer key."""
     import uvicorn
@@ -105,9 +105,12 @@ def bench_serve(
     = None,
 ) -> None:
     """Latency of 1- and 5-object requests one at a time, and throughput with concurrent clients."""
+    import logging
+
     from shared.bench.report import write_json
     from shared.bench.serve import run_serve_bench
 
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # a line per request would bury the figures
     command = None
     if url is None:
         command = [sys.executable, "-m", "services", "serve", "--no-watch"]

@@ -4,6 +4,7 @@ one inference worker, and the HTTP-independent ways in and out (shared/inference
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 import torch
@@ -51,8 +52,7 @@ class InferenceService:
 
     def start(self) -> None:
         s = self.settings
-        if s.torch_threads:
-            torch.set_num_threads(s.torch_threads)
+        torch.set_num_threads(s.torch_threads or max(1, (os.cpu_count() or 2) - 1))
         self.session: zenoh.Session = open_session(s)
         self.registry = ModelRegistry(self.metrics, warm_batch_sizes=(1, s.max_batch))
         self.batcher = MicroBatcher(self.registry, self.metrics, s.max_batch, s.max_wait_ms / 1e3, s.max_queue)

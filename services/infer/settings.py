@@ -30,7 +30,9 @@ class InferSettings(ZenohSettings):
     model_name: str = Field(default="*", description="announcements to follow: a model name, or * for any")
     watch: bool = Field(default=True, description="reload when the checkpoint files change")
     watch_interval_s: float = Field(default=2.0, gt=0, le=3600)
-    torch_threads: int | None = Field(default=None, ge=1, le=256, description="torch intra-op threads")
+    torch_threads: int | None = Field(default=None, ge=1, le=256, description=(
+        "torch intra-op threads; default: one core fewer than the machine has (at least 1), which leaves a "
+        "core to HTTP and image decoding while the worker runs the network"))
     seed: int = Field(default=0, ge=0, description="seed of the point sampling (same request, same points)")
 
     @field_validator("checkpoint")

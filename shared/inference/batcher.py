@@ -2,8 +2,11 @@
 
 Requests (HTTP, zenoh queries, streamed frames) submit their objects as one job and get a
 ``concurrent.futures.Future``. The worker thread takes the oldest job, then keeps taking jobs
-until the batch holds ``max_batch`` objects or the oldest job has waited ``max_wait_s``; jobs that
-are already queued are always taken at once, so under load no time is spent waiting. A job is
+until the batch holds ``max_batch`` objects or the oldest job has waited ``max_wait_s``. Jobs that
+are already queued are always taken at once, and the worker waits only while another request is
+announced (:meth:`MicroBatcher.announce`: it is being decoded and cropped and will be submitted
+soon), so a lone request never waits and under load no more time is spent than it takes the
+next request to arrive. A job is
 never split: all objects of a request go through the network in one batch (a job larger than
 ``max_batch`` runs alone). A full queue refuses new jobs (:class:`Overloaded`, 503 + Retry-After)
 instead of queueing without bound; jobs past their deadline are answered with
@@ -71,6 +74,8 @@ class MicroBatcher:
         self.max_wait_s = max_wait_s
         self._queue: queue.Queue[_Job] = queue.Queue(maxsize=max_queue)
         self._carry: _Job | None = None
+        self._announced = 0
+        self._lock = threading.Lock()
         self._stop = threading.Event()
         self._rng = np.random.default_rng(0)
         metrics.watch_queue(self.depth)
@@ -80,8 +85,22 @@ class MicroBatcher:
     def depth(self) -> int:
         return self._queue.qsize() + (self._carry is not None)
 
-    def submit(self, points: np.ndarray, category: np.ndarray, deadline: float) -> Future[BatchOutput]:
+    def announce(self) -> None:
+        """A request is on its way: the worker may wait for it (up to ``max_wait_s``). Follow with
+        ``submit(..., announced=True)`` or :meth:`withdraw`."""
+        with self._lock:
+            self._announced += 1
+
+    def withdraw(self) -> None:
+        """An announced request will not be submitted (it failed, or has no object to run)."""
+        with self._lock:
+            self._announced -= 1
+
+    def submit(self, points: np.ndarray, category: np.ndarray, deadline: float,
+               announced: bool = False) -> Future[BatchOutput]:
         """Queue one request's objects; raises :class:`Overloaded` when the queue is full."""
+        if announced:
+            self.withdraw()  # before the put: the worker must not wait for the very job it is about to get
         job = _Job(points, category, deadline)
         try:
             self._queue.put_nowait(job)
@@ -121,7 +140,7 @@ class MicroBatcher:
         batch, total = [first], first.size
         until = first.enqueued + self.max_wait_s
         while total < self.max_batch:
-            job = self._next(timeout=until - time.monotonic())
+            job = self._next(timeout=until - time.monotonic() if self._announced > 0 else 0.0)
             if job is None:
                 break
             if total + job.size > self.max_batch:

@@ -101,11 +101,21 @@ class Estimator:
         return Prepared(frame, started, started + self.deadline_s, info.version, stacked,
                         np.asarray(category, dtype=np.int64), rows, errors, 1e3 * (time.monotonic() - t0))
 
-    def submit(self, prepared: Prepared) -> Future[BatchOutput] | None:
+    def _prepare_announced(self, frame: DecodedFrame, started: float) -> Prepared:
+        """:meth:`prepare` with the worker told that a job is coming (it may wait for it to batch)."""
+        self._batcher.announce()
+        try:
+            return self.prepare(frame, started)
+        except BaseException:
+            self._batcher.withdraw()
+            raise
+
+    def _submit_announced(self, prepared: Prepared) -> Future[BatchOutput] | None:
         """Queue the prepared objects (None when no object has points: nothing to run)."""
         if not prepared.rows:
+            self._batcher.withdraw()
             return None
-        return self._batcher.submit(prepared.points, prepared.category, prepared.deadline)
+        return self._batcher.submit(prepared.points, prepared.category, prepared.deadline, announced=True)
 
     def finish(self, prepared: Prepared, output: BatchOutput | None) -> tuple[PoseEstimate, bytes]:
         """Assemble, encode and publish the estimate; returns it with its JSON bytes."""
@@ -141,8 +151,8 @@ class Estimator:
 
     def estimate(self, frame: DecodedFrame, started: float | None = None) -> tuple[PoseEstimate, bytes]:
         """Blocking estimate (zenoh queries and streamed frames): prepare, wait for the worker, finish."""
-        prepared = self.prepare(frame, time.monotonic() if started is None else started)
-        future = self.submit(prepared)
+        prepared = self._prepare_announced(frame, time.monotonic() if started is None else started)
+        future = self._submit_announced(prepared)
         output = None
         if future is not None:
             try:
@@ -155,8 +165,8 @@ class Estimator:
     async def estimate_async(self, frame: DecodedFrame, started: float) -> tuple[PoseEstimate, bytes]:
         """The same as :meth:`estimate` without blocking the event loop: CPU work runs on threads and
         the wait for the worker is an await."""
-        prepared = await asyncio.to_thread(self.prepare, frame, started)
-        future = self.submit(prepared)
+        prepared = await asyncio.to_thread(self._prepare_announced, frame, started)
+        future = self._submit_announced(prepared)
         output = None
         if future is not None:
             try:

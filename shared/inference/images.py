@@ -25,6 +25,10 @@ _RGB_MODES = frozenset({"RGB", "RGBA", "L", "LA", "P"})
 def b64decode(text: str, what: str) -> bytes:
     """Strict base64 (standard alphabet, padding required); line breaks and spaces are ignored."""
     try:
+        return base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        pass  # perhaps wrapped lines (MIME style): strip whitespace only then, it costs a copy of the text
+    try:
         return base64.b64decode("".join(text.split()), validate=True)
     except (binascii.Error, ValueError) as e:
         raise BadInput(f"{what} is not valid base64 ({e})") from None

@@ -102,6 +102,24 @@ def test_requests_waiting_together_share_one_batch(gated):
         batcher.close()
 
 
+def test_the_worker_waits_only_for_announced_requests(model):
+    registry = loaded_registry(model)
+    batcher = MicroBatcher(registry, InferenceMetrics(), max_batch=32, max_wait_s=3.0, max_queue=16)
+    try:
+        alone = batcher.submit(points(1, 0), categories(1), far())
+        assert alone.result(10).queue_ms < 1000  # nobody else is coming: it does not sit out the 3 s
+        batcher.announce()
+        batcher.announce()
+        first = batcher.submit(points(1, 1), categories(1), far(), announced=True)
+        time.sleep(0.2)  # the worker holds the batch open for the second announced request
+        second = batcher.submit(points(2, 2), categories(2), far(), announced=True)
+        assert first.result(10).batch_objects == 3 and second.result(10).batch_objects == 3
+        assert first.result().queue_ms < 2500  # and closes it as soon as that one has arrived
+    finally:
+        batcher.close()
+        registry.close()
+
+
 def test_max_batch_holds_and_no_request_is_split(gated):
     model, registry = gated
     batcher = MicroBatcher(registry, InferenceMetrics(), max_batch=4, max_wait_s=0.05, max_queue=16)

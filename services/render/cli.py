@@ -25,10 +25,10 @@ MaxObjectsOpt = Annotated[int | None, typer.Option(help="most objects per scene 
 DistractorsOpt = Annotated[int | None, typer.Option(help="most clutter shapes per scene [default: 2]")]
 WidthOpt = Annotated[int | None, typer.Option(help="image width [default: 640]")]
 HeightOpt = Annotated[int | None, typer.Option(help="image height [default: 480]")]
-FocalXOpt = Annotated[float | None, typer.Option("--fx", help="focal length x, px [default: REAL275, scaled]")]
-FocalYOpt = Annotated[float | None, typer.Option("--fy", help="focal length y, px [default: REAL275, scaled]")]
-CentreXOpt = Annotated[float | None, typer.Option("--cx", help="principal point x, px [default: REAL275, scaled]")]
-CentreYOpt = Annotated[float | None, typer.Option("--cy", help="principal point y, px [default: REAL275, scaled]")]
+FocalXOpt = Annotated[float | None, typer.Option("--fx", help="focal length x, px [default: REAL275 scaled]")]
+FocalYOpt = Annotated[float | None, typer.Option("--fy", help="focal length y, px [default: REAL275 scaled]")]
+CentreXOpt = Annotated[float | None, typer.Option("--cx", help="principal point x, px [default: REAL275]")]
+CentreYOpt = Annotated[float | None, typer.Option("--cy", help="principal point y, px [default: REAL275]")]
 NoiseOpt = Annotated[bool | None, typer.Option("--depth-noise/--no-depth-noise",
                                                help="depth sensor model [default: on]")]
 
@@ -36,15 +36,16 @@ NoiseOpt = Annotated[bool | None, typer.Option("--depth-noise/--no-depth-noise",
 def _scene_flags(seed: Any, split: Any, categories: Any, meshes: Any, mesh_units: Any, min_objects: Any,
                  max_objects: Any, max_distractors: Any, width: Any, height: Any, fx: Any, fy: Any, cx: Any,
                  cy: Any, depth_noise: Any) -> dict[str, Any]:
-    return {"seed": seed, "split": split, "categories": categories, "meshes": meshes, "mesh_units": mesh_units,
-            "min_objects": min_objects, "max_objects": max_objects, "max_distractors": max_distractors,
-            "width": width, "height": height, "fx": fx, "fy": fy, "cx": cx, "cy": cy, "depth_noise": depth_noise}
+    return {"seed": seed, "split": split, "categories": categories, "meshes": meshes,
+            "mesh_units": mesh_units, "min_objects": min_objects, "max_objects": max_objects,
+            "max_distractors": max_distractors, "width": width, "height": height, "fx": fx, "fy": fy,
+            "cx": cx, "cy": cy, "depth_noise": depth_noise}
 
 
 def render(
     source: Annotated[str | None, typer.Option(help="source id: frames go to fsnet/frames/<source>")] = None,
     worker: Annotated[int | None, typer.Option(help="worker index under one --seed [default: 0]")] = None,
-    fps: Annotated[float | None, typer.Option(help="target frames/s, 0: as fast as possible [default: 0]")] = None,
+    fps: Annotated[float | None, typer.Option(help="target frames/s, 0: unpaced [default: 0]")] = None,
     frames: Annotated[int | None, typer.Option(help="frames to publish [default: no limit]")] = None,
     views_per_scene: Annotated[int | None, typer.Option(help="frames per scene [default: 4]")] = None,
     seed: SeedOpt = None, split: SplitOpt = None, categories: CategoriesOpt = None, meshes: MeshesOpt = None,
@@ -52,7 +53,8 @@ def render(
     max_distractors: DistractorsOpt = None, width: WidthOpt = None, height: HeightOpt = None,
     fx: FocalXOpt = None, fy: FocalYOpt = None, cx: CentreXOpt = None, cy: CentreYOpt = None,
     depth_noise: NoiseOpt = None,
-    zenoh_mode: ZenohModeOpt = None, zenoh_connect: ZenohConnectOpt = None, zenoh_listen: ZenohListenOpt = None,
+    zenoh_mode: ZenohModeOpt = None, zenoh_connect: ZenohConnectOpt = None,
+    zenoh_listen: ZenohListenOpt = None,
 ) -> None:
     """Stream rendered RGB-D frames with exact labels on fsnet/frames/<source> over zenoh."""
     from services.render.service import run_render
@@ -75,8 +77,8 @@ def dataset(
     out: Annotated[Path, typer.Option(help="dataset folder (a second run resumes it)")],
     scenes: Annotated[int | None, typer.Option(help="scenes in the split [default: 10]")] = None,
     frames_per_scene: Annotated[int | None, typer.Option(help="views per scene [default: 10]")] = None,
-    contact_sheet: Annotated[bool | None, typer.Option("--contact-sheet/--no-contact-sheet",
-                                                       help="write contact_sheet_<split>.png [default: no]")] = None,
+    contact_sheet: Annotated[bool | None, typer.Option(
+        "--contact-sheet/--no-contact-sheet", help="write contact_sheet_<split>.png [default: no]")] = None,
     seed: SeedOpt = None, split: SplitOpt = None, categories: CategoriesOpt = None, meshes: MeshesOpt = None,
     mesh_units: MeshUnitsOpt = None, min_objects: MinObjectsOpt = None, max_objects: MaxObjectsOpt = None,
     max_distractors: DistractorsOpt = None, width: WidthOpt = None, height: HeightOpt = None,
@@ -90,7 +92,8 @@ def dataset(
     from services.render.settings import DatasetSettings
 
     settings = settings_or_exit(
-        DatasetSettings, out=out, scenes=scenes, frames_per_scene=frames_per_scene, contact_sheet=contact_sheet,
+        DatasetSettings, out=out, scenes=scenes, frames_per_scene=frames_per_scene,
+        contact_sheet=contact_sheet,
         **_scene_flags(seed, split, categories, meshes, mesh_units, min_objects, max_objects, max_distractors,
                        width, height, fx, fy, cx, cy, depth_noise))
     with tqdm(total=settings.scenes, unit="scene", desc=f"{settings.split} scenes") as bar:
@@ -107,8 +110,8 @@ def bench_render(
     views_per_scene: Annotated[int, typer.Option(min=1, help="frames per scene")] = 4,
     width: Annotated[int, typer.Option(min=16, help="image width")] = 640,
     height: Annotated[int, typer.Option(min=16, help="image height")] = 480,
-    json_path: Annotated[Path | None, typer.Option("--json", help="also write the figures to PATH as flat JSON")
-                         ] = None,
+    json_path: Annotated[Path | None, typer.Option(
+        "--json", help="also write the figures to PATH as flat JSON")] = None,
 ) -> None:
     """Service render path vs a bare pyrender loop over the same scenes (3-5 objects each)."""
     from shared.bench.render import run_render_bench
@@ -117,7 +120,8 @@ def bench_render(
     figures = run_render_bench(frames=frames, views_per_scene=views_per_scene, width=width, height=height)
     typer.echo(f"{width}x{height}, {frames} frames, 3-5 objects, {views_per_scene} views per scene")
     typer.echo(f"bare pyrender (RGB + depth + segmentation): {figures['bare_fps']:6.1f} frames/s")
-    typer.echo(f"service, visibility on : {figures['service_fps']:6.1f} frames/s  ratio {figures['ratio']:.2f}")
+    typer.echo(f"service, visibility on : {figures['service_fps']:6.1f} frames/s  "
+               f"ratio {figures['ratio']:.2f}")
     typer.echo(f"service, visibility off: {figures['service_fps_no_visibility']:6.1f} frames/s  "
                f"ratio {figures['ratio_no_visibility']:.2f}")
     write_json(json_path, figures)

@@ -48,7 +48,8 @@ def build_renderer(settings: SceneSettings, *, source_id: str, worker: int = 0, 
 def run_render(settings: RenderSettings, stop: threading.Event) -> StreamReport:
     """``fsnet render``: stream frames until --frames are out or ``stop`` is set."""
     renderer = build_renderer(settings, source_id=settings.source, worker=settings.worker,
-                              views_per_scene=settings.views_per_scene, mesh_cache_size=settings.mesh_cache_size)
+                              views_per_scene=settings.views_per_scene,
+                              mesh_cache_size=settings.mesh_cache_size)
     with open_session(settings) as session:
         return stream_frames(renderer, session, fps=settings.fps, frames=settings.frames, stop=stop,
                              log_every_s=settings.log_every_s)

@@ -23,12 +23,14 @@ class SceneSettings(FsnetSettings):
     split: Literal["train", "test"] = Field(default="train", description="procedural instance split")
     categories: Annotated[tuple[Category, ...], NoDecode] = Field(
         default=parse_categories(None), description="object categories, comma-separated (default: all six)")
-    meshes: Path | None = Field(default=None, description="user meshes: DIR/<category>/*.{obj,ply,glb,gltf,stl}")
-    mesh_units: Literal["m", "cm", "mm", "auto"] = Field(default="auto", description="units of the user meshes")
+    meshes: Path | None = Field(default=None,
+                                description="user meshes: DIR/<category>/*.{obj,ply,glb,gltf,stl}")
+    mesh_units: Literal["m", "cm", "mm", "auto"] = Field(default="auto",
+                                                         description="units of the user meshes")
     instances_per_category: int = Field(default=1000, ge=1, description="procedural instances per category")
     min_objects: int = Field(default=1, ge=1, le=64, description="fewest objects per scene")
     max_objects: int = Field(default=5, ge=1, le=64, description="most objects per scene")
-    max_distractors: int = Field(default=2, ge=0, le=16, description="most unannotated clutter shapes per scene")
+    max_distractors: int = Field(default=2, ge=0, le=16, description="most clutter shapes per scene")
     width: int = Field(default=REAL275_INTRINSICS.width, ge=16, le=4096, description="image width, pixels")
     height: int = Field(default=REAL275_INTRINSICS.height, ge=16, le=4096, description="image height, pixels")
     fx: float | None = Field(default=None, description="focal length x, pixels (default: REAL275 scaled)")
@@ -36,7 +38,8 @@ class SceneSettings(FsnetSettings):
     cx: float | None = Field(default=None, description="principal point x, pixels (default: REAL275 scaled)")
     cy: float | None = Field(default=None, description="principal point y, pixels (default: REAL275 scaled)")
     depth_noise: bool = Field(default=True, description="apply the depth sensor model (docs/rendering.md)")
-    handle_min_pixels: int = Field(default=10, ge=1, description="visible handle pixels for a mug handle to count")
+    handle_min_pixels: int = Field(default=10, ge=1,
+                                   description="visible handle pixels for a mug handle to count")
 
     @field_validator("categories", mode="before")
     @classmethod
@@ -70,7 +73,8 @@ class SceneSettings(FsnetSettings):
         return Intrinsics(**{**base.model_dump(), **given})
 
     def scene_config(self) -> SceneConfig:
-        return SceneConfig(objects=(self.min_objects, self.max_objects), distractors=(0, self.max_distractors))
+        return SceneConfig(objects=(self.min_objects, self.max_objects),
+                           distractors=(0, self.max_distractors))
 
     def noise_config(self) -> DepthNoiseConfig | None:
         return DepthNoiseConfig() if self.depth_noise else None
@@ -84,8 +88,8 @@ class RenderSettings(SceneSettings, ZenohSettings):
     """``fsnet render``: a worker streaming frames on ``fsnet/frames/<source>``."""
 
     source: str = Field(default="render-0", description="source id: the last chunk of the frames key")
-    worker: int = Field(default=0, ge=0, description="worker index: workers with one seed draw distinct frames")
-    fps: float = Field(default=0.0, ge=0.0, le=1000.0, description="target frames per second, 0: as fast as possible")
+    worker: int = Field(default=0, ge=0, description="worker index: one seed, distinct frames per worker")
+    fps: float = Field(default=0.0, ge=0.0, le=1000.0, description="target frames per second, 0: unpaced")
     frames: int | None = Field(default=None, ge=1, description="frames to publish, default: no limit")
     views_per_scene: int = Field(default=4, ge=1, le=1000, description="consecutive frames showing one scene")
     mesh_cache_size: int = Field(default=128, ge=1, description="meshes kept uploaded in the renderer")

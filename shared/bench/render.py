@@ -48,8 +48,9 @@ def run_render_bench(frames: int = 60, views_per_scene: int = 4, width: int = 64
     seeds = FrameSeeds(seed)
 
     def renderer(visibility: bool) -> FrameRenderer:
-        return FrameRenderer(sampler, intrinsics, seeds, views_per_scene=views_per_scene, noise=DepthNoiseConfig(),
-                             visibility=visibility, source_id="bench", backend=backend)
+        return FrameRenderer(sampler, intrinsics, seeds, views_per_scene=views_per_scene,
+                             noise=DepthNoiseConfig(), visibility=visibility, source_id="bench",
+                             backend=backend)
 
     with_vis, without_vis = renderer(True), renderer(False)
     offscreen, pyrender_scene = backend.offscreen_renderer, backend.pyrender_scene

@@ -26,7 +26,8 @@ def write_dataset(renderer: FrameRenderer, writer: BopWriter, scenes: int, frame
     called after each scene, written or skipped (a progress bar).
     """
     if scenes < 1 or frames_per_scene < 1:
-        raise ValueError(f"need at least one scene and one frame per scene, got {scenes} and {frames_per_scene}")
+        raise ValueError(f"need at least one scene and one frame per scene, got {scenes} and "
+                         f"{frames_per_scene}")
     report = DatasetReport()
     for scene_id in range(scenes):
         if writer.is_complete(scene_id):

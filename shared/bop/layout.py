@@ -55,5 +55,5 @@ def is_complete(scene: Path) -> bool:
 
 
 __all__ = ["CAMERA_JSON", "MODELS_DIR", "MODELS_INFO_JSON", "MODEL_IDS_JSON", "SCENE_CAMERA_JSON",
-           "SCENE_FSNET_JSON", "SCENE_GT_INFO_JSON", "SCENE_GT_JSON", "SPLIT_JSON", "depth_path", "is_complete",
-           "mask_path", "model_path", "rgb_path", "scene_dir"]
+           "SCENE_FSNET_JSON", "SCENE_GT_INFO_JSON", "SCENE_GT_JSON", "SPLIT_JSON", "depth_path",
+           "is_complete", "mask_path", "model_path", "rgb_path", "scene_dir"]

@@ -48,9 +48,11 @@ class ObjectMapping:
     def __post_init__(self) -> None:
         R = np.asarray(self.R_canonical_from_model, dtype=np.float64)
         is_signed_permutation = (R.shape == (3, 3) and np.all(np.isin(R, (-1.0, 0.0, 1.0)))
-                                 and np.all(np.abs(R).sum(axis=0) == 1) and np.all(np.abs(R).sum(axis=1) == 1))
+                                 and np.all(np.abs(R).sum(axis=0) == 1)
+                                 and np.all(np.abs(R).sum(axis=1) == 1))
         if not is_signed_permutation or not np.isclose(np.linalg.det(R), 1.0):
-            raise ValueError(f"R_canonical_from_model must be a proper signed permutation matrix, got {R.tolist()}")
+            raise ValueError("R_canonical_from_model must be a proper signed permutation matrix, "
+                             f"got {R.tolist()}")
         object.__setattr__(self, "R_canonical_from_model", R)
 
 
@@ -188,7 +190,8 @@ class BopReader:
             mapping = self.category_map[obj_id]
             model = self._models_info.get(str(obj_id))
             if model is None:
-                raise ValueError(f"obj_id {obj_id} is not in {self.root / layout.MODELS_DIR / layout.MODELS_INFO_JSON}")
+                info_path = self.root / layout.MODELS_DIR / layout.MODELS_INFO_JSON
+                raise ValueError(f"obj_id {obj_id} is not in {info_path}")
             size_model = np.array([model["size_x"], model["size_y"], model["size_z"]]) / _MM
             centre_model = np.array([model["min_x"], model["min_y"], model["min_z"]]) / _MM + size_model / 2
             R_model_from_canonical = mapping.R_canonical_from_model.T

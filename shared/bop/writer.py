@@ -93,7 +93,8 @@ class BopWriter:
     def _check_generation(self, generation: dict[str, Any]) -> None:
         path = self.root / self.split / layout.SPLIT_JSON
         record = {"generation": generation, "depth_scale": self.depth_scale_mm,
-                  "model_frame": "fsnet canonical (docs/conventions.md): +Y up, origin at the tight box centre"}
+                  "model_frame": "fsnet canonical (docs/conventions.md): +Y up, origin at the tight box "
+                                 "centre"}
         if path.exists():
             old = read_json(path)
             if old != record:
@@ -158,8 +159,8 @@ class BopWriter:
         write_json_atomic(path / layout.SCENE_GT_JSON, scene_gt)  # last: marks the scene complete
         return count
 
-    def _write_view(self, path: Path, scene: Scene, view: RenderedView
-                    ) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+    def _write_view(self, path: Path, scene: Scene, view: RenderedView) -> tuple[Any, Any, Any, Any]:
+        """Write a view's images; returns its scene_camera, scene_gt, scene_gt_info and sidecar entries."""
         if view.silhouettes is None:
             raise ValueError("the BOP writer needs object silhouettes: render with visibility on")
         frame = view.frame
@@ -173,8 +174,8 @@ class BopWriter:
                   "cam_R_w2c": T_cam_from_world[:3, :3].reshape(-1).tolist(),
                   "cam_t_w2c": (T_cam_from_world[:3, 3] * _MM).tolist()}
         gts, infos, sidecar = [], [], []
-        for gt_id, (obj, ann, silhouette) in enumerate(zip(scene.objects, frame.meta.objects, view.silhouettes,
-                                                           strict=True)):
+        per_object = zip(scene.objects, frame.meta.objects, view.silhouettes, strict=True)
+        for gt_id, (obj, ann, silhouette) in enumerate(per_object):
             full = silhouette.in_image(intr.height, intr.width)
             visible = frame.mask == ann.instance_id
             write_png_atomic(layout.mask_path(path, im, gt_id, visible=False), full.astype(np.uint8) * 255)

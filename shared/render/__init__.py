@@ -15,13 +15,23 @@ from shared.render.frames import FrameRenderer, RenderedView  # noqa: E402
 from shared.render.intrinsics import check_render_intrinsics, scaled_intrinsics  # noqa: E402
 from shared.render.pyrender_backend import PyrenderBackend, RenderPasses, Silhouette  # noqa: E402
 from shared.render.sampler import NothingFitsError, SceneConfig, SceneSampler, ShapePicker  # noqa: E402
-from shared.render.scene import Camera, Distractor, Light, Material, PlacedObject, Scene, Table, View  # noqa: E402
+from shared.render.scene import (  # noqa: E402
+    Camera,
+    Distractor,
+    Light,
+    Material,
+    PlacedObject,
+    Scene,
+    Table,
+    View,
+)
 from shared.render.seeds import FrameSeeds  # noqa: E402
 from shared.render.stream import StreamReport, stream_frames  # noqa: E402
 
 __all__ = [
-    "Camera", "DepthNoiseConfig", "Distractor", "FrameRenderer", "FrameSeeds", "Light", "Material", "NothingFitsError",
-    "PlacedObject", "PyrenderBackend", "RenderPasses", "RenderedView", "Scene", "SceneConfig", "SceneSampler",
-    "ShapePicker", "Silhouette", "StreamReport", "Table", "View", "apply_depth_noise", "check_render_intrinsics",
-    "contact_sheet", "draw_frame", "scaled_intrinsics", "stream_frames",
+    "Camera", "DepthNoiseConfig", "Distractor", "FrameRenderer", "FrameSeeds", "Light", "Material",
+    "NothingFitsError", "PlacedObject", "PyrenderBackend", "RenderPasses", "RenderedView", "Scene",
+    "SceneConfig", "SceneSampler", "ShapePicker", "Silhouette", "StreamReport", "Table", "View",
+    "apply_depth_noise", "check_render_intrinsics", "contact_sheet", "draw_frame", "scaled_intrinsics",
+    "stream_frames",
 ]

@@ -38,7 +38,8 @@ def draw_frame(frame: Frame) -> Image.Image:
     draw = ImageDraw.Draw(image)
     K = frame.meta.intrinsics.matrix()
     for k, obj in enumerate(frame.meta.objects):
-        corners = box_corners_cam(obj.rotation_matrix(), np.asarray(obj.translation_m), np.asarray(obj.size_m))
+        corners = box_corners_cam(obj.rotation_matrix(), np.asarray(obj.translation_m),
+                                  np.asarray(obj.size_m))
         if np.any(corners[:, 2] <= 0.01):
             continue  # a corner behind the camera has no image point
         uv = project_points(corners, K)

@@ -74,7 +74,8 @@ class DepthNoiseConfig:
     max_range_m: float = 4.0
 
     def __post_init__(self) -> None:
-        nonneg = ("axial_base_m", "axial_quadratic_m", "axial_angle_m", "lateral_std_px", "edge_jump_fraction")
+        nonneg = ("axial_base_m", "axial_quadratic_m", "axial_angle_m", "lateral_std_px",
+                  "edge_jump_fraction")
         for name in nonneg:
             if getattr(self, name) < 0:
                 raise ValueError(f"depth noise {name} must be >= 0, got {getattr(self, name)}")
@@ -245,7 +246,8 @@ def _noise_band(z: np.ndarray, K: np.ndarray, config: DepthNoiseConfig, out: np.
     sigma = np.square(np.subtract(w.seen, f32(config.axial_reference_m), out=w.t1), out=w.t1)
     sigma *= f32(config.axial_quadratic_m)
     sigma += f32(config.axial_base_m)
-    sigma += np.divide(np.take(angle_term, w.level, mode="clip", out=w.t2), np.sqrt(w.seen, out=w.t3), out=w.t2)
+    angle = np.take(angle_term, w.level, mode="clip", out=w.t2)
+    sigma += np.divide(angle, np.sqrt(w.seen, out=w.t3), out=w.t2)
     noisy = np.take(_normal_table(), bits[1], out=w.t2)
     noisy *= sigma
     noisy += w.seen

@@ -107,8 +107,8 @@ class FrameRenderer:
         if seq is None:
             seq = scene_index * self.views_per_scene + view_index
         frame, silhouettes = self.render_view(scene, view, rng, seq=seq, stamp_ns=stamp_ns)
-        return RenderedView(frame=frame, scene_index=scene_index, view_index=view_index, silhouettes=silhouettes,
-                            T_world_from_cam=view.camera.T_world_from_cam)
+        return RenderedView(frame=frame, scene_index=scene_index, view_index=view_index,
+                            silhouettes=silhouettes, T_world_from_cam=view.camera.T_world_from_cam)
 
     def render_view(self, scene: Scene, view: View, rng: np.random.Generator, *, seq: int,
                     stamp_ns: int | None = None) -> tuple[Frame, list[Silhouette] | None]:

@@ -23,7 +23,8 @@ def check_render_intrinsics(intrinsics: Intrinsics) -> Intrinsics:
     """
     i = intrinsics
     if not (0 <= i.cx <= i.width and 0 <= i.cy <= i.height):
-        raise ValueError(f"principal point (cx={i.cx}, cy={i.cy}) lies outside the {i.width}x{i.height} image")
+        raise ValueError(f"principal point (cx={i.cx}, cy={i.cy}) lies outside the "
+                         f"{i.width}x{i.height} image")
     for axis, focal, size in (("x", i.fx, i.width), ("y", i.fy, i.height)):
         fov = fov_deg(focal, size)
         if not MIN_FOV_DEG <= fov <= MAX_FOV_DEG:

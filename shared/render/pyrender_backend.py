@@ -62,7 +62,8 @@ class Silhouette:
         inside = self.region.intersect(PixelRegion(0, 0, width, height))
         if not inside.is_empty():
             r = self.region
-            out[inside.slices()] = self.mask[inside.v0 - r.v0:inside.v1 - r.v0, inside.u0 - r.u0:inside.u1 - r.u0]
+            rows = slice(inside.v0 - r.v0, inside.v1 - r.v0)
+            out[inside.slices()] = self.mask[rows, inside.u0 - r.u0:inside.u1 - r.u0]
         return out
 
 
@@ -249,7 +250,8 @@ class PyrenderBackend:
         self._cache.move_to_end(mesh_id)
         return entry
 
-    def _place(self, entry: _CachedMesh, T_world_from_obj: np.ndarray, material: Material) -> list[pyrender.Node]:
+    def _place(self, entry: _CachedMesh, T_world_from_obj: np.ndarray, material: Material
+               ) -> list[pyrender.Node]:
         nodes = []
         for part in entry.parts:
             if entry.used < len(part.nodes):

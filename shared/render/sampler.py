@@ -73,7 +73,8 @@ class SceneConfig:
         if self.objects[1] < 1:
             raise ValueError(f"scene setting objects = {self.objects} allows no object")
         if self.objects[1] > 65535:
-            raise ValueError(f"scene setting objects = {self.objects}: at most 65535 instances fit a uint16 mask")
+            raise ValueError(f"scene setting objects = {self.objects}: at most 65535 instances fit a "
+                             "uint16 mask")
         if self.placement_radius_m <= 0:
             raise ValueError(f"placement_radius_m must be > 0, got {self.placement_radius_m}")
         if self.camera_distance_m[0] <= 0.1:
@@ -157,7 +158,10 @@ class SceneSampler:
 
     def _stand(self, shape: ObjectShape, footprints: list[tuple[float, float, float]],
                rng: np.random.Generator) -> np.ndarray | None:
-        """``T_world_from_obj`` of the shape resting on the table clear of ``footprints`` (appended), or None."""
+        """``T_world_from_obj`` of the shape resting on the table clear of ``footprints``, or None.
+
+        The new footprint is appended to ``footprints``.
+        """
         cfg = self.config
         tilt = np.radians(rng.uniform(0.0, cfg.max_tilt_deg)) if rng.random() < cfg.tilt_probability else 0.0
         R = rest_rotation(rng.uniform(0.0, 2 * np.pi), rng.uniform(0.0, 2 * np.pi), tilt)
@@ -188,7 +192,8 @@ class SceneSampler:
             footprints.append((xy[0], xy[1], radius))
             T = make_transform(R, [xy[0], xy[1], rest_height_m(np.asarray(mesh.vertices), R)])
             mesh_id = f"distractor/{kind}/{'x'.join(str(int(d)) for d in dims_cm)}"
-            out.append(Distractor(mesh_id=mesh_id, mesh=mesh, T_world_from_obj=T, material=_random_material(rng)))
+            out.append(Distractor(mesh_id=mesh_id, mesh=mesh, T_world_from_obj=T,
+                                  material=_random_material(rng)))
         return out
 
     # --- views ------------------------------------------------------------------------
@@ -201,8 +206,10 @@ class SceneSampler:
         eye = target + spherical_offset_m(rng.uniform(*cfg.camera_distance_m),
                                           np.radians(rng.uniform(*cfg.camera_elevation_deg)),
                                           rng.uniform(0.0, 2 * np.pi))
-        T_world_from_cam = look_at_T_world_from_cam(eye, target, np.radians(rng.normal(0.0, cfg.camera_roll_std_deg)))
-        lights = [self._light(rng, target) for _ in range(int(rng.integers(cfg.lights[0], cfg.lights[1] + 1)))]
+        roll = np.radians(rng.normal(0.0, cfg.camera_roll_std_deg))
+        T_world_from_cam = look_at_T_world_from_cam(eye, target, roll)
+        count = int(rng.integers(cfg.lights[0], cfg.lights[1] + 1))
+        lights = [self._light(rng, target) for _ in range(count)]
         ambient = tuple(float(x) for x in rng.uniform(0.05, 0.35) * rng.uniform(0.8, 1.0, 3))
         return View(camera=Camera(intrinsics, T_world_from_cam), lights=lights, ambient_rgb=ambient)
 
@@ -215,7 +222,8 @@ class SceneSampler:
         pose = aim_T_world_from_light(position, target)
         if kind == "directional":
             return Light(kind, color, float(rng.uniform(1.5, 4.5)), pose)
-        return Light(kind, color, float(rng.uniform(4.0, 15.0)), pose, spot_outer_cone_rad=float(rng.uniform(0.4, 0.9)))
+        return Light(kind, color, float(rng.uniform(4.0, 15.0)), pose,
+                     spot_outer_cone_rad=float(rng.uniform(0.4, 0.9)))
 
 
 __all__ = ["NothingFitsError", "SceneConfig", "SceneSampler", "ShapePicker"]

@@ -39,8 +39,9 @@ class StreamReport:
         return self.frames / self.publishing_s if self.publishing_s > 0 else 0.0
 
 
-def stream_frames(renderer: FrameRenderer, session: zenoh.Session, *, fps: float = 0.0, frames: int | None = None,
-                  stop: threading.Event | None = None, log_every_s: float = 5.0) -> StreamReport:
+def stream_frames(renderer: FrameRenderer, session: zenoh.Session, *, fps: float = 0.0,
+                  frames: int | None = None, stop: threading.Event | None = None,
+                  log_every_s: float = 5.0) -> StreamReport:
     """Render and publish frames until ``frames`` are out, ``stop`` is set, or forever.
 
     Args:
@@ -60,7 +61,8 @@ def stream_frames(renderer: FrameRenderer, session: zenoh.Session, *, fps: float
     token = session.liveliness().declare_token(alive_key("render", renderer.source_id))
     period = 1.0 / fps if fps > 0 else 0.0
     log.info("render %s: streaming on %s (%s, %s frames)", renderer.source_id, key,
-             f"{fps:g} frames/s" if fps else "as fast as possible", frames if frames is not None else "unlimited")
+             f"{fps:g} frames/s" if fps else "as fast as possible",
+             frames if frames is not None else "unlimited")
     try:
         stream = renderer.stream()
         last_log, logged_frames = time.monotonic(), 0
@@ -89,12 +91,14 @@ def stream_frames(renderer: FrameRenderer, session: zenoh.Session, *, fps: float
     finally:
         token.undeclare()
         publisher.undeclare()
-    log.info("render %s: published %d frames at %.1f frames/s (rendering + publishing), %.1f s without subscriber",
-             renderer.source_id, report.frames, report.frames_per_s, report.waiting_s)
+    log.info("render %s: published %d frames at %.1f frames/s (rendering + publishing), "
+             "%.1f s without subscriber", renderer.source_id, report.frames, report.frames_per_s,
+             report.waiting_s)
     return report
 
 
-def _wait_for_subscriber(publisher: zenoh.Publisher, key: str, stop: threading.Event, log_every_s: float) -> float:
+def _wait_for_subscriber(publisher: zenoh.Publisher, key: str, stop: threading.Event,
+                         log_every_s: float) -> float:
     """Block until the publisher matches a subscriber or ``stop`` is set; returns the seconds waited."""
     start = time.monotonic()
     last_log = start - log_every_s

@@ -47,7 +47,7 @@ def aim_T_world_from_light(position_m: np.ndarray, target_m: np.ndarray) -> np.n
 
 
 def spherical_offset_m(distance_m: float, elevation_rad: float, azimuth_rad: float) -> np.ndarray:
-    """(3,) offset at ``distance_m`` seen ``elevation_rad`` above the table plane, at ``azimuth_rad`` from +X."""
+    """(3,) offset at ``distance_m``, ``elevation_rad`` above the table plane, ``azimuth_rad`` from +X."""
     c = np.cos(elevation_rad)
     return distance_m * np.array([c * np.cos(azimuth_rad), c * np.sin(azimuth_rad), np.sin(elevation_rad)])
 

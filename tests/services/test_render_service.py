@@ -47,8 +47,9 @@ def test_fsnet_render_streams_frames_to_a_subscriber(free_port, clean_fsnet_env)
         tokens = session.liveliness().declare_subscriber(
             "fsnet/alive/render/**", lambda s: alive.append(f"{s.kind} {s.key_expr}"))
         proc = subprocess.run(
-            [sys.executable, "-m", "services", "render", "--source", "cam-test", "--frames", "4", "--seed", "5",
-             "--max-objects", "3", "--zenoh-mode", "peer", "--zenoh-connect", endpoint, *SMALL],
+            [sys.executable, "-m", "services", "render", "--source", "cam-test", "--frames", "4",
+             "--seed", "5", "--max-objects", "3", "--zenoh-mode", "peer", "--zenoh-connect", endpoint,
+             *SMALL],
             capture_output=True, text=True, timeout=180)
         assert proc.returncode == 0, proc.stderr
         assert done.wait(10), f"received {len(received)} of 4 frames; stderr: {proc.stderr[-2000:]}"
@@ -87,7 +88,8 @@ def test_bad_inputs_exit_non_zero_naming_the_input(tmp_path, clean_fsnet_env):
     cases.append((["render", "--categories", "bottle,spoon"], "spoon"))
     cases.append((["render", "--fx", "3", "--frames", "1"], "fx"))
     cases.append((["render", "--cx", "5000"], "principal point"))
-    cases.append((["dataset", "--out", str(tmp_path / "d1"), "--meshes", str(tmp_path / "missing")], "missing"))
+    cases.append((["dataset", "--out", str(tmp_path / "d1"), "--meshes", str(tmp_path / "missing")],
+                  "missing"))
     empty = tmp_path / "empty"
     (empty / "mug").mkdir(parents=True)
     cases.append((["dataset", "--out", str(tmp_path / "d2"), "--meshes", str(empty), "--categories", "mug"],
@@ -113,7 +115,8 @@ def test_bad_inputs_exit_non_zero_naming_the_input(tmp_path, clean_fsnet_env):
 def test_bench_render_writes_the_issue_keys(tmp_path, clean_fsnet_env):
     out = tmp_path / "bench.json"
     start = time.monotonic()
-    result = run_cli(["bench", "render", "--frames", "6", "--views-per-scene", "3", *SMALL, "--json", str(out)])
+    result = run_cli(["bench", "render", "--frames", "6", "--views-per-scene", "3", *SMALL,
+                      "--json", str(out)])
     assert result.exit_code == 0, result.output
     figures = json.loads(out.read_text())
     for key in ("service_fps", "bare_fps", "ratio", "service_fps_no_visibility", "ratio_no_visibility"):

@@ -70,8 +70,8 @@ def test_round_trip_gives_back_the_rendered_frames(written):
         assert got.meta.intrinsics == want.meta.intrinsics
         assert len(got.meta.objects) == len(want.meta.objects)
         for a, b in zip(got.meta.objects, want.meta.objects, strict=True):
-            assert (a.instance_id, a.category, a.mesh_id, a.bbox_xyxy, a.visible_pixels, a.handle_visible) == (
-                b.instance_id, b.category, b.mesh_id, b.bbox_xyxy, b.visible_pixels, b.handle_visible)
+            fields = ("instance_id", "category", "mesh_id", "bbox_xyxy", "visible_pixels", "handle_visible")
+            assert [getattr(a, k) for k in fields] == [getattr(b, k) for k in fields]
             np.testing.assert_allclose(a.rotation, b.rotation, atol=1e-12)
             np.testing.assert_allclose(a.translation_m, b.translation_m, atol=1e-9)
             np.testing.assert_allclose(a.size_m, b.size_m, atol=1e-12)
@@ -96,8 +96,8 @@ def test_bop_files_follow_the_format(written):
     for gt_id, (entry, meta, obj) in enumerate(zip(gt["0"], gt_info["0"], frame.meta.objects, strict=True)):
         model = info[str(entry["obj_id"])]
         assert ids[obj.mesh_id] == entry["obj_id"]
-        np.testing.assert_allclose([model["size_x"], model["size_y"], model["size_z"]], np.multiply(obj.size_m, 1000),
-                                   rtol=1e-9)
+        np.testing.assert_allclose([model["size_x"], model["size_y"], model["size_z"]],
+                                   np.multiply(obj.size_m, 1000), rtol=1e-9)
         assert model["diameter"] >= max(model["size_x"], model["size_y"], model["size_z"])
         assert ("symmetries_continuous" in model) == (obj.category in ("bottle", "bowl", "can"))
         np.testing.assert_allclose(entry["cam_t_m2c"], np.multiply(obj.translation_m, 1000))
@@ -109,7 +109,8 @@ def test_bop_files_follow_the_format(written):
         if visib.any():
             x, y, w, h = meta["bbox_visib"]
             assert [x, y, x + w, y + h] == obj.bbox_xyxy
-        assert meta["visib_fract"] == pytest.approx(visib.sum() / meta["px_count_all"] if meta["px_count_all"] else 0)
+        all_px = meta["px_count_all"]
+        assert meta["visib_fract"] == pytest.approx(visib.sum() / all_px if all_px else 0)
     depth = np.asarray(Image.open(layout.depth_path(scene, 0)))
     assert depth.dtype == np.uint16
 
@@ -130,7 +131,8 @@ def test_resume_skips_complete_scenes_and_redoes_an_interrupted_one(backend, tmp
         writer.write_scene(2, renderer.scene(2), interrupted())
     assert not layout.is_complete(layout.scene_dir(tmp_path, "test", 2))
     assert len(BopReader(tmp_path, "test")) == 2, "the reader ignores the incomplete scene"
-    report = write_dataset(renderer, BopWriter(tmp_path, "test", GENERATION, INTR), scenes=3, frames_per_scene=1)
+    writer = BopWriter(tmp_path, "test", GENERATION, INTR)
+    report = write_dataset(renderer, writer, scenes=3, frames_per_scene=1)
     assert (report.skipped, report.written) == (2, 1)
     assert (scene0 / "rgb" / "000000.png").stat().st_mtime_ns == stamp, "finished scenes are not rewritten"
     assert len(BopReader(tmp_path, "test")) == 3
@@ -194,14 +196,16 @@ def test_public_dataset_with_a_category_map(tmp_path):
     expected = (corners_model_mm @ R_m2c.T + t_mm) / 1000
     ours = box_corners_cam(obj.rotation_matrix(), np.asarray(obj.translation_m), np.asarray(obj.size_m))
     assert {tuple(np.round(c, 9)) for c in ours} == {tuple(np.round(c, 9)) for c in expected}
-    assert obj.visible_fraction == 0.75 and obj.visible_pixels == 20 * 25 and obj.bbox_xyxy == [70, 40, 95, 60]
+    assert obj.visible_fraction == 0.75 and obj.visible_pixels == 20 * 25
+    assert obj.bbox_xyxy == [70, 40, 95, 60]
     assert frame.meta.depth_scale_m == 0.001 and frame.depth_m[0, 0] == pytest.approx(0.7)
     assert np.count_nonzero(frame.mask == 1) == 500 and frame.mask.max() == 1
 
 
 def test_category_map_file_errors_name_the_entry(tmp_path):
     path = tmp_path / "map.json"
-    path.write_text(json.dumps({"1": "mug", "2": {"category": "can", "R_canonical_from_model": np.eye(3).tolist()}}))
+    path.write_text(json.dumps({"1": "mug",
+                                "2": {"category": "can", "R_canonical_from_model": np.eye(3).tolist()}}))
     assert set(load_category_map(path)) == {1, 2}
     path.write_text(json.dumps({"3": "spoon"}))
     with pytest.raises(ValueError, match="'3'.*spoon"):
@@ -219,6 +223,7 @@ def test_contact_sheet_draws_masks_and_boxes(written):
     assert sheet.shape == (2 * INTR.height, 2 * INTR.width, 3) and sheet.dtype == np.uint8
     plain = np.concatenate([np.concatenate([f.rgb for f in frames[i:i + 2]], axis=1) for i in (0, 2)], axis=0)
     changed = np.any(sheet != plain, axis=-1)
-    masks = np.concatenate([np.concatenate([f.mask for f in frames[i:i + 2]], axis=1) for i in (0, 2)], axis=0)
+    masks = np.concatenate([np.concatenate([f.mask for f in frames[i:i + 2]], axis=1) for i in (0, 2)],
+                           axis=0)
     assert changed[masks > 0].mean() > 0.9, "visible masks are tinted"
     assert changed[masks == 0].mean() > 0.002, "box edges and labels are drawn"

@@ -40,7 +40,8 @@ def backend():
 def frame_renderer(backend, categories=CATEGORIES, seed=0, worker=0, noise=None, shapes=None, **config):
     shapes = shapes or ShapeSource(categories, split="train", instances_per_category=50)
     sampler = SceneSampler(SceneConfig(**config), categories, shapes.pick)
-    return FrameRenderer(sampler, INTR, FrameSeeds(seed, worker), views_per_scene=2, noise=noise, backend=backend)
+    return FrameRenderer(sampler, INTR, FrameSeeds(seed, worker), views_per_scene=2, noise=noise,
+                         backend=backend)
 
 
 def check_labels_against_pixels(frame) -> None:
@@ -55,7 +56,8 @@ def check_labels_against_pixels(frame) -> None:
         assert obj.bbox_xyxy == (list(box) if box is not None else None)
         assert 0.0 <= obj.visible_fraction <= 1.0
         if obj.visible_pixels:
-            corners = box_corners_cam(obj.rotation_matrix(), np.asarray(obj.translation_m), np.asarray(obj.size_m))
+            corners = box_corners_cam(obj.rotation_matrix(), np.asarray(obj.translation_m),
+                                      np.asarray(obj.size_m))
             uv = project_points(corners, K)
             x1, y1, x2, y2 = obj.bbox_xyxy
             # The visible pixels lie inside the projection of the object's 3D box.
@@ -89,7 +91,8 @@ def test_same_seed_same_bytes_in_any_order_other_seed_or_worker_differs(backend)
     assert encode_frame(b.render(1, 0, stamp_ns=0).frame) == first[2]  # random access: no hidden state
     assert encode_frame(b.render(0, 1, stamp_ns=0).frame) == first[1]
     other_seed = frame_renderer(backend, seed=4, noise=DepthNoiseConfig()).render(0, 0, stamp_ns=0).frame
-    other_worker = frame_renderer(backend, seed=3, worker=1, noise=DepthNoiseConfig()).render(0, 0, stamp_ns=0).frame
+    other_worker = frame_renderer(backend, seed=3, worker=1, noise=DepthNoiseConfig()).render(
+        0, 0, stamp_ns=0).frame
     assert encode_frame(other_seed) != first[0] and encode_frame(other_worker) != first[0]
 
 
@@ -137,8 +140,11 @@ def test_user_mesh_in_centimetres(backend, tmp_path):
     tin.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))  # axis -> +Y
     tin.export(folder / "tin.obj")
     shapes = ShapeSource(["can"], user_dir=tmp_path / "meshes", units="cm")
-    renderer = frame_renderer(backend, categories=["can"], shapes=shapes, objects=(1, 2))
+    renderer = frame_renderer(backend, categories=["can"], shapes=shapes, objects=(2, 2))
     frame = renderer.render(0, 0, stamp_ns=0).frame
+    # One mesh, two instances (instance-level data): each has its own id and pixels.
+    assert [o.instance_id for o in frame.meta.objects] == [1, 2]
+    assert all(o.visible_pixels > 0 for o in frame.meta.objects)
     for obj in frame.meta.objects:
         assert obj.mesh_id == "user/can/tin"
         np.testing.assert_allclose(obj.size_m, [0.07, 0.12, 0.07], atol=1e-3)

@@ -18,7 +18,16 @@ import trimesh
 
 from shared.geometry import axis_angle_to_matrix, bbox_xyxy_from_mask, invert_transform, make_transform
 from shared.messages import REAL275_INTRINSICS
-from shared.render import Camera, Light, Material, PlacedObject, PyrenderBackend, Scene, View, scaled_intrinsics
+from shared.render import (
+    Camera,
+    Light,
+    Material,
+    PlacedObject,
+    PyrenderBackend,
+    Scene,
+    View,
+    scaled_intrinsics,
+)
 from shared.render.labels import annotate_objects
 from shared.shapes import ObjectShape
 from tests.common import assert_close
@@ -64,7 +73,7 @@ EDGE_MARGIN_M = 0.01 / K[0, 0]
 def assert_mask_matches(rendered: np.ndarray, certain: np.ndarray, possible: np.ndarray, what: str) -> None:
     assert np.all(rendered[certain]), f"{what}: {np.count_nonzero(certain & ~rendered)} pixels missing"
     assert not np.any(rendered & ~possible), f"{what}: {np.count_nonzero(rendered & ~possible)} extra pixels"
-    assert np.count_nonzero(possible & ~certain) <= max(3, certain.sum() // 200), f"{what}: edge band too wide"
+    assert np.count_nonzero(possible & ~certain) <= max(3, certain.sum() // 200), f"{what}: edge band wide"
 
 
 def box_masks(T_cam_from_obj: np.ndarray, size_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -96,12 +105,14 @@ def ray_mesh_depth(T_cam_from_obj: np.ndarray, mesh: trimesh.Trimesh) -> np.ndar
 def box_object(instance_id: int, size_m, T_cam_from_obj: np.ndarray, category: str = "can") -> PlacedObject:
     size = np.asarray(size_m, dtype=np.float64)
     # The renderer caches meshes by mesh_id: the id must name the geometry.
-    shape = ObjectShape(category, "test/box/" + "x".join(f"{s:.4f}" for s in size), trimesh.creation.box(size), size)
+    mesh_id = "test/box/" + "x".join(f"{s:.4f}" for s in size)
+    shape = ObjectShape(category, mesh_id, trimesh.creation.box(size), size)
     return PlacedObject(shape, instance_id, T_WORLD_FROM_CAM @ T_cam_from_obj, WHITE)
 
 
 def view() -> View:
-    return View(Camera(INTR, T_WORLD_FROM_CAM), [Light("directional", (1.0, 1.0, 1.0), 3.0, T_WORLD_FROM_CAM)])
+    light = Light("directional", (1.0, 1.0, 1.0), 3.0, T_WORLD_FROM_CAM)
+    return View(Camera(INTR, T_WORLD_FROM_CAM), [light])
 
 
 def pose(axis_angle, t) -> np.ndarray:
@@ -138,10 +149,10 @@ def test_occluded_object_visible_fraction_and_silhouette(backend):
     passes = backend.render(Scene(None, [back, front]), view())
     back_certain, back_possible = box_masks(T_back, back.shape.size_m)
     front_certain, front_possible = box_masks(T_front, front.shape.size_m)
-    assert np.all(ray_box_depth(T_front, front.shape.size_m)[front_possible] < 0.6)  # the front box is in front
+    assert np.all(ray_box_depth(T_front, front.shape.size_m)[front_possible] < 0.6)  # it is in front
     assert_mask_matches(passes.instance_ids == 2, front_certain, front_possible, "front")
-    assert_mask_matches(passes.instance_ids == 1, back_certain & ~front_possible, back_possible & ~front_certain,
-                        "back")
+    assert_mask_matches(passes.instance_ids == 1, back_certain & ~front_possible,
+                        back_possible & ~front_certain, "back")
     alone = passes.silhouettes[0].in_image(INTR.height, INTR.width)
     assert_mask_matches(alone, back_certain, back_possible, "back alone")
     anns = annotate_objects([back, front], view().camera, passes, handle_min_pixels=10)
@@ -159,7 +170,8 @@ def test_truncation_counts_as_not_visible(backend):
     # The whole silhouette: the same analytic rays through the pixel centres of the 3x canvas.
     canvas_u, canvas_v = np.meshgrid(np.arange(-INTR.width, 2 * INTR.width, dtype=np.float64),
                                      np.arange(-INTR.height, 2 * INTR.height, dtype=np.float64))
-    rays = np.stack([(canvas_u - K[0, 2]) / K[0, 0], (canvas_v - K[1, 2]) / K[1, 1], np.ones(canvas_u.shape)], -1)
+    rays = np.stack([(canvas_u - K[0, 2]) / K[0, 0], (canvas_v - K[1, 2]) / K[1, 1],
+                     np.ones(canvas_u.shape)], -1)
     R, t = T[:3, :3], T[:3, 3]
     origin, direction = -R.T @ t, rays @ R
 
@@ -186,7 +198,8 @@ def test_open_and_inside_out_meshes_render_without_holes(backend):
     inside_out.invert()
     T = pose([-1.0, 0.2, 0.1], [0.0, 0.0, 0.5])  # looking into the tray from above its opening
     for mesh in (open_box, inside_out):
-        obj = PlacedObject(ObjectShape("bowl", f"test/{id(mesh)}", mesh, size), 1, T_WORLD_FROM_CAM @ T, WHITE)
+        shape = ObjectShape("bowl", f"test/{id(mesh)}", mesh, size)
+        obj = PlacedObject(shape, 1, T_WORLD_FROM_CAM @ T, WHITE)
         passes = backend.render(Scene(None, [obj]), view())
         expected = ray_mesh_depth(T, mesh)
         hit = expected > 0

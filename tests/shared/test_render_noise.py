@@ -68,7 +68,8 @@ def test_grazing_surfaces_drop_out_as_the_incidence_ramp_says():
     quiet = DepthNoiseConfig(lateral_std_px=0.0, edge_jump_fraction=1.0)
     noisy = apply_depth_noise(steep, K, np.random.default_rng(4), quiet)
     theta = incidence_deg(steep)[:, :-1]
-    expected_drop = np.clip((theta - CFG.grazing_start_deg) / (CFG.grazing_end_deg - CFG.grazing_start_deg), 0, 1)
+    ramp = CFG.grazing_end_deg - CFG.grazing_start_deg
+    expected_drop = np.clip((theta - CFG.grazing_start_deg) / ramp, 0, 1)
     rows = slice(5, 300)
     dropped = (noisy[:-1, :-2] == 0)[rows].mean(axis=1)
     assert expected_drop[rows].mean(axis=1).max() > 0.8 and expected_drop[rows].mean(axis=1).min() < 0.05

@@ -76,12 +76,12 @@ def child_commands(plan: UpPlan, target_steps: int) -> dict[str, list[str]]:
                                    "--fps", str(plan.fps), *plan.zenoh_client()]
     train = [*fsnet, "train", "--preset", plan.preset, "--out", str(plan.run_dir), "--subscribe", FRAMES_ALL,
              "--steps", str(target_steps), "--checkpoint-every", str(plan.checkpoint_every), "--resume",
-             "--seed", str(plan.seed), *plan.zenoh_client()]
+             "--seed", str(plan.seed), "--torch-threads", "1", *plan.zenoh_client()]
     if not plan.from_scratch and (DEFAULT_MODEL_DIR / "model.safetensors").is_file():
         train += ["--init-from", str(DEFAULT_MODEL_DIR)]
     commands["train"] = train
     commands["serve"] = [*fsnet, "serve", "--host", plan.host, "--port", str(plan.port), "--subscribe", FRAMES_ALL,
-                         *plan.zenoh_client()]
+                         "--torch-threads", "1", *plan.zenoh_client()]
     return commands
 
 

@@ -52,6 +52,7 @@ class InferenceService:
 
     def start(self) -> None:
         s = self.settings
+        self._torch_threads_before = torch.get_num_threads()  # a process-wide setting: restored by close()
         torch.set_num_threads(s.torch_threads or max(1, (os.cpu_count() or 2) - 1))
         self.session: zenoh.Session = open_session(s)
         self.registry = ModelRegistry(self.metrics, warm_batch_sizes=(1, s.max_batch))
@@ -79,3 +80,4 @@ class InferenceService:
             part.close()
         self._parts = []
         self.session.close()
+        torch.set_num_threads(self._torch_threads_before)

@@ -32,6 +32,7 @@ def train(
     replay_frames: Annotated[int | None, typer.Option(help="live frames held [default: 256]")] = None,
     stream_timeout_s: Annotated[float | None, typer.Option(help="wait for the first frames [default: 60]")] = None,
     model_name: Annotated[str | None, typer.Option(help="announced on fsnet/models/<name> [default: fsnet]")] = None,
+    torch_threads: Annotated[int | None, typer.Option(help="torch intra-op threads [default: torch's]")] = None,
     zenoh_mode: ZenohModeOpt = None,
     zenoh_connect: ZenohConnectOpt = None,
     zenoh_listen: ZenohListenOpt = None,
@@ -46,6 +47,7 @@ def train(
         batch_size=batch_size, lr=lr, lr_decay_every=lr_decay_every, device=device, bf16=bf16, seed=seed,
         resume=resume, init_from=init_from, checkpoint_every=checkpoint_every, keep_last=keep_last,
         val_every=val_every, replay_frames=replay_frames, stream_timeout_s=stream_timeout_s, model_name=model_name,
+        torch_threads=torch_threads,
         **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
     try:
         result = run_training(settings)

@@ -7,6 +7,7 @@ from contextlib import ExitStack
 from dataclasses import replace
 
 import numpy as np
+import torch
 
 from services.train.announce import ModelAnnouncer
 from services.train.settings import TrainSettings
@@ -49,6 +50,8 @@ def build_configs(settings: TrainSettings) -> tuple[TrainConfig, object]:
 
 
 def run_training(settings: TrainSettings) -> TrainResult:
+    if settings.torch_threads:
+        torch.set_num_threads(settings.torch_threads)
     config, model_config = build_configs(settings)
     dist = init_distributed(config.device)
     stop = stop_event_on_signals()

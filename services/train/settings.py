@@ -34,6 +34,8 @@ class TrainSettings(ZenohSettings):
     replay_frames: int = Field(default=256, ge=1, description="frames held for a live stream")
     stream_timeout_s: float = Field(default=60.0, gt=0)
     model_name: str = Field(default="fsnet", description="announced on fsnet/models/<name>")
+    torch_threads: int | None = Field(default=None, ge=1, le=256, description=(
+        "torch intra-op threads; on a small CPU shared with renderers 1 is fastest (docs/training.md)"))
 
     @field_validator("data", mode="before")
     @classmethod

@@ -12,7 +12,7 @@ RUN_ARGS ?=
 .PHONY: run test install install-dev system-deps lint bench clean
 
 run: install system-deps
-	$(VENV)/bin/fsnet bench transport $(RUN_ARGS)
+	$(VENV)/bin/fsnet up $(RUN_ARGS)
 
 test: install-dev system-deps
 	$(PY) -m pytest $(PYTEST_ARGS)

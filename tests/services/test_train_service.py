@@ -1,0 +1,97 @@
+"""`fsnet train` as a process: from a BOP folder, from a live `fsnet render` stream, and under torchrun."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from shared.model.checkpoint import load_model
+from shared.train.checkpoint import latest_checkpoint
+from shared.train.metrics import MetricsLog
+
+FSNET = [sys.executable, "-m", "services"]
+SMALL_CAMERA = ["--width", "320", "--height", "240", "--fx", "300", "--fy", "300", "--cx", "159.5", "--cy", "119.5"]
+
+
+def run(args: list[str], timeout: float = 300, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run(args, capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "PYOPENGL_PLATFORM": "egl"}, **kw)
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("bop") / "train"
+    result = run([*FSNET, "dataset", "--out", str(out), "--scenes", "2", "--frames-per-scene", "2", "--seed", "5",
+                  *SMALL_CAMERA])
+    assert result.returncode == 0, result.stderr[-2000:]
+    return out
+
+
+@pytest.mark.slow
+def test_train_on_a_bop_folder_then_resume(tiny_dataset, tmp_path):
+    out = tmp_path / "run"
+    common = [*FSNET, "train", "--data", str(tiny_dataset), "--out", str(out), "--batch-size", "4",
+              "--checkpoint-every", "2", "--torch-threads", "1"]
+    first = run([*common, "--steps", "2"])
+    assert first.returncode == 0, first.stderr[-2000:]
+    second = run([*common, "--steps", "4", "--resume"])
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert "resumed" in second.stderr and latest_checkpoint(out).name == "step-000004"
+    assert [r["step"] for r in MetricsLog(out).read()] == [2, 4]  # every 10 steps and the last
+    assert load_model(latest_checkpoint(out), expected_preset="cpu") is not None
+    refused = run([*common, "--steps", "6", "--resume", "--preset", "paper"])
+    assert refused.returncode == 3 and "'cpu' model, not 'paper'" in refused.stderr
+
+
+def test_bad_settings_fail_at_start_up_with_one_line(tmp_path):
+    result = run([*FSNET, "train", "--data", str(tmp_path / "missing")], timeout=60)
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0 and "does not exist" in result.stderr
+    result = run([*FSNET, "train"], timeout=60)
+    assert result.returncode == 2 and "no training data" in result.stderr
+
+
+def test_an_empty_stream_times_out_clearly(tmp_path, free_port):
+    result = run([*FSNET, "train", "--subscribe", "fsnet/frames/**", "--zenoh-listen", f"tcp/127.0.0.1:{free_port}",
+                  "--stream-timeout-s", "2", "--out", str(tmp_path / "run")], timeout=120)
+    assert result.returncode == 3 and "is a frame source running" in result.stderr
+
+
+@pytest.mark.slow
+def test_train_from_a_live_render_stream(tmp_path, free_port):
+    endpoint = f"tcp/127.0.0.1:{free_port}"
+    out = tmp_path / "run"
+    trainer = subprocess.Popen([*FSNET, "train", "--subscribe", "fsnet/frames/**", "--zenoh-listen", endpoint,
+                                "--out", str(out), "--steps", "3", "--batch-size", "4", "--checkpoint-every", "3",
+                                "--torch-threads", "1", "--stream-timeout-s", "120"],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        render = run([*FSNET, "render", "--source", "test-render", "--frames", "6", "--fps", "0", "--seed", "3",
+                      "--zenoh-connect", endpoint, *SMALL_CAMERA])
+        assert render.returncode == 0, render.stderr[-2000:]
+        output, _ = trainer.communicate(timeout=300)
+    finally:
+        if trainer.poll() is None:
+            trainer.kill()
+    assert trainer.returncode == 0, output[-2000:]
+    rows = MetricsLog(out).read()
+    assert rows[-1]["step"] == 3 and rows[-1]["frames_added"] >= 1
+    assert latest_checkpoint(out).name == "step-000003"
+
+
+@pytest.mark.slow
+def test_two_cpu_ranks_with_torchrun(tiny_dataset, tmp_path):
+    out = tmp_path / "ddp"
+    result = run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
+                  "-m", "services", "train", "--data", str(tiny_dataset), "--out", str(out), "--steps", "3",
+                  "--batch-size", "2", "--checkpoint-every", "3", "--device", "cpu", "--torch-threads", "1"],
+                 timeout=400)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert [r["step"] for r in MetricsLog(out).read()] == [3]  # rank 0 alone logs
+    state = json.loads((latest_checkpoint(out) / "train_state.json").read_text())
+    assert state["step"] == 3

@@ -88,7 +88,10 @@ class Estimator:
             if problem is None and obj.category not in info.categories:
                 problem = f"model {info.version} was not trained on category {obj.category!r}"
             if problem is None:
-                result = self._crop(frame.depth_m, K, obj.bbox_xyxy, obj.category, info, rng)
+                try:
+                    result = self._crop(frame.depth_m, K, obj.bbox_xyxy, obj.category, info, rng)
+                except ValueError as e:  # the crop refusing its input is this object's problem, not the frame's
+                    result = f"cannot crop this box: {e}"
                 if isinstance(result, str):
                     problem = result
                 else:
@@ -133,8 +136,7 @@ class Estimator:
                                                obj.instance_id))
                     continue
                 error = "the model produced a non-finite pose or a negative size"
-            objects.append(failed_object_pose(obj.category, obj.score, list(obj.bbox_xyxy), error or "not estimated",
-                                              obj.instance_id))
+            objects.append(failed_object_pose(obj.category, obj.score, list(obj.bbox_xyxy), error, obj.instance_id))
         ok = sum(o.error is None for o in objects)
         self._metrics.objects.labels(result="ok").inc(ok)
         self._metrics.objects.labels(result="error").inc(len(objects) - ok)

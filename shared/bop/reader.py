@@ -143,6 +143,9 @@ class BopReader:
         return files
 
     def __getitem__(self, index: int) -> Frame:
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"frame {index} of a {len(self)}-frame BOP split")
+        index %= len(self)
         image = self._images[index]
         files = self._scene_files(image.scene)
         key = str(image.im_id)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +87,7 @@ class FrameRenderer:
         self.source_id = source_id
         self.backend = backend or PyrenderBackend(intrinsics.width, intrinsics.height)
         self._scene_cache: tuple[int, Scene] | None = None
+        self._noise_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sensor-model")
 
     def scene(self, scene_index: int) -> Scene:
         """Scene ``scene_index`` of the stream (the last one is kept: views of a scene come in a row)."""
@@ -113,18 +115,21 @@ class FrameRenderer:
     def render_view(self, scene: Scene, view: View, rng: np.random.Generator, *, seq: int,
                     stamp_ns: int | None = None) -> tuple[Frame, list[Silhouette] | None]:
         """Render any scene and view into a frame; ``rng`` drives the sensor noise."""
-        passes = self.backend.render(scene, view, silhouettes=self.visibility)
+        noisy: list[Future[np.ndarray]] = []
+
+        def start_noise(depth_m: np.ndarray) -> None:
+            # The sensor model runs on other cores while the id and silhouette passes render.
+            K = view.camera.intrinsics.matrix()
+            noisy.append(self._noise_thread.submit(apply_depth_noise, depth_m, K, rng, self.noise))
+
+        passes = self.backend.render(scene, view, silhouettes=self.visibility,
+                                     on_depth=start_noise if self.noise is not None else None)
         objects = annotate_objects(scene.objects, view.camera, passes, self.handle_min_pixels)
-        depth = passes.depth_m
-        if self.noise is not None:
-            depth = apply_depth_noise(depth, view.camera.intrinsics.matrix(), rng, self.noise)
-        mask = passes.instance_ids
-        if len(scene.objects) <= 255:
-            mask = mask.astype(np.uint8)
+        depth = noisy[0].result() if noisy else passes.depth_m
         meta = FrameMeta(source_id=self.source_id, seq=seq,
                          stamp_ns=time.time_ns() if stamp_ns is None else stamp_ns,
                          intrinsics=view.camera.intrinsics, objects=objects)
-        return make_frame(meta, passes.rgb, depth, mask), passes.silhouettes
+        return make_frame(meta, passes.rgb, depth, passes.instance_ids), passes.silhouettes
 
     def stream(self, first_seq: int = 0) -> Iterator[RenderedView]:
         """Frames ``first_seq, first_seq + 1, ...`` forever."""

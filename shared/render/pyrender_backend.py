@@ -22,6 +22,7 @@ instances of it are on the table.
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,8 +75,8 @@ class RenderPasses:
     Attributes:
         rgb: (H, W, 3) uint8, sRGB colour.
         depth_m: (H, W) float32 noise-free z-depth in metres, 0 where no surface is hit.
-        instance_ids: (H, W) uint16 instance id of the visible surface, 0 for table,
-            distractors and background.
+        instance_ids: (H, W) instance id of the visible surface, 0 for table, distractors and
+            background; uint8 when the scene has at most 255 objects, else uint16.
         handle: (H, W) bool, True where the visible surface is a mug handle.
         silhouettes: per scene object (same order), its pixels rendered alone; None when
             silhouettes were not requested.
@@ -317,12 +318,22 @@ class PyrenderBackend:
 
     # --- passes -----------------------------------------------------------------------
 
-    def render(self, scene: Scene, view: View, silhouettes: bool = True) -> RenderPasses:
-        """Render colour, depth and instance ids of a view, and optionally each object alone."""
+    def render(self, scene: Scene, view: View, silhouettes: bool = True,
+               on_depth: Callable[[np.ndarray], None] | None = None) -> RenderPasses:
+        """Render colour, depth and instance ids of a view, and optionally each object alone.
+
+        ``on_depth(depth_m)`` is called with the noise-free depth as soon as it exists, before the
+        id and silhouette passes, so that a caller can work on it while they render.
+        """
         seg_node_map, object_nodes = self.setup(scene, view)
         rgb, depth_m = self._renderer.render(self._scene)
+        if on_depth is not None:
+            on_depth(depth_m)
         seg, _ = self._renderer.render(self._scene, flags=RenderFlags.SEG, seg_node_map=seg_node_map)
-        instance_ids = seg[..., 0].astype(np.uint16) | (seg[..., 1].astype(np.uint16) << 8)
+        if len(scene.objects) <= 255:
+            instance_ids = np.ascontiguousarray(seg[..., 0])  # the high byte is 0 everywhere
+        else:
+            instance_ids = seg[..., 0].astype(np.uint16) | (seg[..., 1].astype(np.uint16) << 8)
         handle = seg[..., 2] == _HANDLE_BLUE
         alone = None
         if silhouettes:

@@ -55,6 +55,17 @@ class RenderedView:
     T_world_from_cam: np.ndarray
 
 
+_pool: ThreadPoolExecutor | None = None
+
+
+def _sensor_thread() -> ThreadPoolExecutor:
+    """The one thread that runs the sensor model beside rendering (the model releases the GIL)."""
+    global _pool
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sensor-model")
+    return _pool
+
+
 class FrameRenderer:
     """Renders the frames of one worker's stream.
 
@@ -87,7 +98,6 @@ class FrameRenderer:
         self.source_id = source_id
         self.backend = backend or PyrenderBackend(intrinsics.width, intrinsics.height)
         self._scene_cache: tuple[int, Scene] | None = None
-        self._noise_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sensor-model")
 
     def scene(self, scene_index: int) -> Scene:
         """Scene ``scene_index`` of the stream (the last one is kept: views of a scene come in a row)."""
@@ -120,7 +130,7 @@ class FrameRenderer:
         def start_noise(depth_m: np.ndarray) -> None:
             # The sensor model runs on other cores while the id and silhouette passes render.
             K = view.camera.intrinsics.matrix()
-            noisy.append(self._noise_thread.submit(apply_depth_noise, depth_m, K, rng, self.noise))
+            noisy.append(_sensor_thread().submit(apply_depth_noise, depth_m, K, rng, self.noise))
 
         passes = self.backend.render(scene, view, silhouettes=self.visibility,
                                      on_depth=start_noise if self.noise is not None else None)

@@ -32,7 +32,7 @@ from pyrender.constants import RenderFlags
 
 from shared.render.gl_renderer import CentreSampledOffscreenRenderer
 from shared.render.regions import PixelRegion, canvas_region, object_region
-from shared.render.scene import Light, Material, Scene, View
+from shared.render.scene import Light, Material, PlacedObject, Scene, View
 
 #: Clipping planes of the GL camera, metres. Near: closer than any sensor measures. Far: beyond the table.
 ZNEAR_M = 0.05
@@ -337,14 +337,15 @@ class PyrenderBackend:
         handle = seg[..., 2] == _HANDLE_BLUE
         alone = None
         if silhouettes:
-            alone = [self._silhouette(view, obj, nodes) for obj, nodes in zip(scene.objects, object_nodes,
-                                                                              strict=True)]
-            self._aim(view.camera.intrinsics.matrix(), PixelRegion(0, 0, view.camera.intrinsics.width,
-                                                                   view.camera.intrinsics.height))
+            alone = [self._silhouette(view, obj, nodes)
+                     for obj, nodes in zip(scene.objects, object_nodes, strict=True)]
+            # Leave the camera on the whole image, as setup() left it for anyone rendering next.
+            intr = view.camera.intrinsics
+            self._aim(intr.matrix(), PixelRegion(0, 0, intr.width, intr.height))
         return RenderPasses(rgb=np.ascontiguousarray(rgb), depth_m=depth_m, instance_ids=instance_ids,
                             handle=handle, silhouettes=alone)
 
-    def _silhouette(self, view: View, obj: object, nodes: list[pyrender.Node]) -> Silhouette:
+    def _silhouette(self, view: View, obj: PlacedObject, nodes: list[pyrender.Node]) -> Silhouette:
         camera = view.camera
         intr = camera.intrinsics
         K = intr.matrix()

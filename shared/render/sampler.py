@@ -26,6 +26,7 @@ from shared.shapes.base import ObjectShape
 ShapePicker = Callable[[Category, np.random.Generator], ObjectShape]
 
 _DISTRACTOR_KINDS = ("box", "cylinder", "sphere", "cone", "capsule")
+_EXTRA_PICKS = 10
 
 
 class NothingFitsError(ValueError):
@@ -70,8 +71,8 @@ class SceneConfig:
             lo, hi = getattr(self, name)
             if not 0 <= lo <= hi:
                 raise ValueError(f"scene setting {name} = {(lo, hi)} must be a range 0 <= low <= high")
-        if self.objects[1] < 1:
-            raise ValueError(f"scene setting objects = {self.objects} allows no object")
+        if self.objects[0] < 1:
+            raise ValueError(f"scene setting objects = {self.objects}: a scene needs at least one object")
         if self.objects[1] > 65535:
             raise ValueError(f"scene setting objects = {self.objects}: at most 65535 instances fit a "
                              "uint16 mask")
@@ -131,16 +132,21 @@ class SceneSampler:
             NothingFitsError: when not a single object fits in the placement area.
         """
         cfg = self.config
-        wanted = int(rng.integers(cfg.objects[0], cfg.objects[1] + 1)) or 1
+        wanted = int(rng.integers(cfg.objects[0], cfg.objects[1] + 1))
         objects: list[PlacedObject] = []
         footprints: list[tuple[float, float, float]] = []
         tried: list[str] = []
-        for _ in range(wanted):
+        attempts = 0
+        # A scene needs one object: a few extra picks before giving up (a lean can tip the balance).
+        while attempts < wanted or (not objects and attempts < wanted + _EXTRA_PICKS):
+            attempts += 1
             category = self.categories[int(rng.integers(len(self.categories)))]
             shape = self._pick_shape(category, rng)
             placed = self._stand(shape, footprints, rng)
             if placed is None:
-                tried.append(f"{shape.mesh_id} (size {' x '.join(f'{s:.3g}' for s in shape.size_m)} m)")
+                size = " x ".join(f"{s:.3g}" for s in shape.size_m)
+                if f"{shape.mesh_id} (size {size} m)" not in tried:
+                    tried.append(f"{shape.mesh_id} (size {size} m)")
                 continue
             objects.append(PlacedObject(shape=shape, instance_id=len(objects) + 1, T_world_from_obj=placed,
                                         material=_random_material(rng)))

@@ -79,6 +79,9 @@ def up(
     port: Annotated[int, typer.Option(min=1, max=65535, help="port of the inference service")] = 8000,
     from_scratch: Annotated[bool, typer.Option(help="train from random weights, not the default model")] = False,
     checkpoint_every: Annotated[int, typer.Option(min=1, help="trainer steps between checkpoints")] = 50,
+    batch_size: Annotated[int | None, typer.Option(min=1, help="trainer batch [default: the preset's]")] = None,
+    width: Annotated[int | None, typer.Option(min=16, help="render width (intrinsics scaled) [default: 640]")] = None,
+    height: Annotated[int | None, typer.Option(min=16, help="render height [default: 480]")] = None,
     seed: Annotated[int, typer.Option(min=0, help="master seed of the render workers and the trainer")] = 0,
 ) -> None:
     """Run the whole pipeline locally: zenoh router, render workers, trainer and inference service."""
@@ -91,7 +94,7 @@ def up(
         raise fail(f"--zenoh-listen: {e}") from None
     plan = UpPlan(zenoh_endpoint=zenoh_listen, workers=workers, fps=fps, run_dir=run, preset=preset, steps=steps,
                   minutes=minutes, host=host, port=port, from_scratch=from_scratch,
-                  checkpoint_every=checkpoint_every, seed=seed)
+                  checkpoint_every=checkpoint_every, batch_size=batch_size, width=width, height=height, seed=seed)
     raise typer.Exit(run_up(plan, echo=typer.echo))
 
 

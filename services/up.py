@@ -50,6 +50,9 @@ class UpPlan:
     port: int = 8000
     from_scratch: bool = False
     checkpoint_every: int = 50
+    batch_size: int | None = None  # the preset's
+    width: int | None = None  # render resolution (intrinsics scaled); None: REAL275's 640 x 480
+    height: int | None = None
     seed: int = 0
 
     def fsnet(self) -> list[str]:
@@ -71,12 +74,16 @@ def child_commands(plan: UpPlan, target_steps: int) -> dict[str, list[str]]:
     """The command line of every child, by name, in start order."""
     fsnet = plan.fsnet()
     commands = {"router": [*fsnet, "router", "--zenoh-listen", plan.zenoh_endpoint]}
+    resolution = [*(["--width", str(plan.width)] if plan.width else []),
+                  *(["--height", str(plan.height)] if plan.height else [])]
     for i in range(plan.workers):
         commands[f"render-{i}"] = [*fsnet, "render", "--source", f"render-{i}", "--seed", str(plan.seed * 100 + i + 1),
-                                   "--fps", str(plan.fps), *plan.zenoh_client()]
+                                   "--fps", str(plan.fps), *resolution, *plan.zenoh_client()]
     train = [*fsnet, "train", "--preset", plan.preset, "--out", str(plan.run_dir), "--subscribe", FRAMES_ALL,
              "--steps", str(target_steps), "--checkpoint-every", str(plan.checkpoint_every), "--resume",
              "--seed", str(plan.seed), "--torch-threads", "1", *plan.zenoh_client()]
+    if plan.batch_size:
+        train += ["--batch-size", str(plan.batch_size)]
     if not plan.from_scratch and (DEFAULT_MODEL_DIR / "model.safetensors").is_file():
         train += ["--init-from", str(DEFAULT_MODEL_DIR)]
     commands["train"] = train

@@ -19,7 +19,13 @@ from shared.inference.crop import training_crop
 from shared.inference.images import decode_depth_png
 from shared.messages import REAL275_INTRINSICS, PoseEstimate
 from shared.train.checkpoint import MODEL_WEIGHTS
-from tests.services.test_infer_support import infer_settings, multipart_parts, request_dict, running_server
+from tests.services.test_infer_support import (
+    infer_settings,
+    multipart_parts,
+    request_dict,
+    running_server,
+    slow_factory,
+)
 from tests.shared.test_inference_support import tiny_factory, wait_for, write_checkpoint
 
 
@@ -260,3 +266,30 @@ def test_api_key_guards_estimate_only(tmp_path):
             assert r.headers["content-type"] == PROBLEM_JSON
         assert client.post("/estimate", json=body, headers={"authorization": "Bearer s3cret"}).status_code == 200
         assert client.get("/v2/health/ready").status_code == 200
+
+
+def test_a_full_queue_answers_503_with_retry_after_and_a_deadline_504(tmp_path):
+    write_checkpoint(tmp_path / "runs" / "r", 1, seed=0)
+    settings = infer_settings(tmp_path, max_queue=1, max_batch=1, deadline_ms=1500)
+    with running_server(settings, factory=slow_factory(0.4)) as server:
+        body, results = request_dict(1), []
+
+        def post():
+            with server.client() as c:
+                r = c.post("/estimate", json=body)
+                results.append((r.status_code, r.headers.get("retry-after"), r.headers["content-type"]))
+
+        threads = [threading.Thread(target=post) for _ in range(6)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        statuses = sorted(status for status, _, _ in results)
+        assert 200 in statuses and 503 in statuses, statuses
+        assert all(ra == "1" and ct == PROBLEM_JSON for status, ra, ct in results if status == 503)
+        assert set(statuses) <= {200, 503, 504}
+    with running_server(infer_settings(tmp_path, deadline_ms=100), factory=slow_factory(0.4)) as server:
+        with server.client() as c:
+            r = c.post("/estimate", json=body)
+        assert r.status_code == 504 and r.headers["content-type"] == PROBLEM_JSON
+        assert "deadline" in r.json()["detail"]

@@ -38,6 +38,21 @@ class Running:
         return httpx.Client(base_url=self.url, timeout=30, **kwargs)
 
 
+class SlowModel:
+    """The real tiny model made slower than the traffic, to fill the queue or pass deadlines."""
+
+    def __init__(self, model, seconds: float):
+        self.model, self.info, self.seconds = model, model.info, seconds
+
+    def predict(self, points, category):
+        time.sleep(self.seconds)
+        return self.model.predict(points, category)
+
+
+def slow_factory(seconds: float) -> ModelFactory:
+    return lambda *args: SlowModel(tiny_factory(*args), seconds)
+
+
 def infer_settings(tmp_path: Path, **overrides: Any) -> InferSettings:
     """Settings isolated in ``tmp_path``: no default model, no run, a loopback zenoh listener."""
     values: dict[str, Any] = dict(port=free_tcp_port(), models_dir=tmp_path / "models" / "default",

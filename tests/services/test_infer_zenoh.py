@@ -31,8 +31,8 @@ from shared.messages import (
 from shared.messages.keys import ESTIMATE, model_weights_key, models_key
 from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
 from shared.transport import FRAMES_QOS, MODELS_QOS, ZenohSettings, declare_publisher, open_session
-from tests.services.test_infer_support import infer_settings, request_dict, running_server
-from tests.shared.test_inference_support import tiny_factory, wait_for, write_checkpoint
+from tests.services.test_infer_support import infer_settings, request_dict, running_server, slow_factory
+from tests.shared.test_inference_support import wait_for, write_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -108,22 +108,10 @@ def frame_bytes(seq: int, n_objects: int = 2) -> bytearray:
     return encode_frame(make_frame(meta, rgb, depth, mask))
 
 
-class SlowModel:
-    """The real tiny model, made slower than the frame rate to force drops."""
-
-    def __init__(self, model, seconds: float):
-        self.model, self.info, self.seconds = model, model.info, seconds
-
-    def predict(self, points, category):
-        time.sleep(self.seconds)
-        return self.model.predict(points, category)
-
-
 def test_streamed_frames_are_estimated_and_the_oldest_dropped_when_behind(tmp_path):
     write_checkpoint(tmp_path / "runs" / "r", 1, seed=0)
     settings = infer_settings(tmp_path, subscribe="fsnet/frames/**", stream_buffer=2)
-    slow = lambda *args: SlowModel(tiny_factory(*args), 0.15)  # noqa: E731
-    with running_server(settings, factory=slow) as server, client_session(server) as session:
+    with running_server(settings, factory=slow_factory(0.15)) as server, client_session(server) as session:
         got = Collector()
         sub = session.declare_subscriber("fsnet/poses/render0", got)
         publisher = declare_publisher(session, "fsnet/frames/render0", FRAMES_QOS)
@@ -185,15 +173,16 @@ def test_announced_models_are_fetched_checked_and_swapped_in(server, tmp_path):
 
 
 def test_fsnet_watch_shows_the_stream(server):
-    watch = subprocess.Popen([sys.executable, "-m", "services", "watch", "--duration", "6",
+    watch = subprocess.Popen([sys.executable, "-m", "services", "watch", "--duration", "3",
                               "--zenoh-connect", server.zenoh_endpoint],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              env={"COLUMNS": "200", "PATH": ""})
     with server.client() as client:
         version = client.get("/v2/health/ready").json()["model_version"]
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline:
-            client.post("/estimate", json=request_dict(2, camera_id="watched_cam"))
+        body = request_dict(2, camera_id="watched_cam")
+        give_up = time.monotonic() + 60
+        while watch.poll() is None and time.monotonic() < give_up:  # all through its run, however slow its start
+            client.post("/estimate", json=body)
             time.sleep(0.2)
     out, err = watch.communicate(timeout=60)
     assert watch.returncode == 0, err

@@ -101,12 +101,16 @@ def parse_model_json(text: bytes | str, origin: str) -> dict[str, Any]:
     return config
 
 
-def recorded_crop(path: Path) -> dict[str, Any]:
-    """The training run's crop parameters (``train_state.json``: ``config.sample.crop``), {} without them."""
-    try:
-        crop = json.loads((path / TRAIN_STATE).read_bytes())["config"]["sample"]["crop"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return {}
+def recorded_crop(model_json: dict[str, Any], path: Path | None = None) -> dict[str, Any]:
+    """The crop parameters the model was trained with: ``model.json`` ``metadata.crop`` (it travels with
+    the weights, announcements included), else the run's ``train_state.json`` ``config.sample.crop``
+    next to the weights, else {} (the defaults)."""
+    crop = model_json.get("metadata", {}).get("crop") if isinstance(model_json.get("metadata"), dict) else None
+    if crop is None and path is not None:
+        try:
+            crop = json.loads((path / TRAIN_STATE).read_bytes())["config"]["sample"]["crop"]
+        except (OSError, ValueError, KeyError, TypeError):
+            crop = None
     return crop if isinstance(crop, dict) else {}
 
 
@@ -118,5 +122,5 @@ def load_checkpoint_model(path: Path, factory: ModelFactory) -> PoseModel:
     model_json = parse_model_json((path / MODEL_JSON).read_bytes(), str(path))
     sha256 = hashlib.sha256(weights).hexdigest()
     identity = ModelIdentity(version=checkpoint_version(path, model_json, sha256), sha256=sha256, origin=str(path),
-                             crop=recorded_crop(path))
+                             crop=recorded_crop(model_json, path))
     return build_model(weights, model_json, identity, factory)

@@ -26,6 +26,7 @@ from shared.inference.checkpoints import (
     checkpoint_signature,
     load_checkpoint_model,
     parse_model_json,
+    recorded_crop,
 )
 from shared.inference.model import ModelFactory, ModelIdentity, PoseModel
 from shared.inference.registry import ModelRegistry
@@ -93,7 +94,8 @@ def fetch_announced_model(session: zenoh.Session, announcement: ModelAnnouncemen
         if reply.ok.attachment is None:
             raise ModelLoadError(f"{key}: the reply has no model.json attachment")
         model_json = parse_model_json(reply.ok.attachment.to_bytes(), key)
-        return build_model(weights, model_json, ModelIdentity(announcement.version, sha256, key), factory)
+        identity = ModelIdentity(announcement.version, sha256, key, recorded_crop(model_json))
+        return build_model(weights, model_json, identity, factory)
     raise ModelLoadError(f"no reply from {key} within {timeout_s:.0f} s")
 
 

@@ -61,6 +61,9 @@ def test_the_training_run_crop_parameters_travel_with_the_model(tmp_path):
     (ckpt / "train_state.json").write_text(json.dumps(state))
     model = load_checkpoint_model(ckpt, tiny_factory)
     assert model.info.crop["min_points"] == 50
+    described = json.loads((ckpt / MODEL_JSON).read_text())
+    (ckpt / MODEL_JSON).write_text(json.dumps({**described, "metadata": {"crop": {"min_points": 40}}}))
+    assert load_checkpoint_model(ckpt, tiny_factory).info.crop == {"min_points": 40}  # model.json first
 
     from shared.inference.crop import crop_config
     config = crop_config(model.info)

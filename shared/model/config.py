@@ -21,13 +21,20 @@ if TYPE_CHECKING:
 
 RepresentationName = Literal["fvr", "r6d", "quaternion", "euler", "axis_angle", "matrix", "corners"]
 REPRESENTATIONS: tuple[str, ...] = typing.get_args(RepresentationName)
+EncoderKind = Literal["3dgc", "pointnet"]
+ENCODERS: tuple[str, ...] = typing.get_args(EncoderKind)
 CONFIG_FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
 class EncoderConfig:
-    """3DGC encoder: surface conv, conv, pool, conv, conv, pool, conv (the FS-Net / GPV stack)."""
+    """3DGC encoder: surface conv, conv, pool, conv, conv, pool, conv (the FS-Net / GPV stack).
 
+    ``kind="pointnet"`` swaps it for a plain PointNet of the same widths (the ablation's "w/o 3DGC"):
+    five per-point layers, no neighbourhoods and no pooling; the graph fields are then unused.
+    """
+
+    kind: EncoderKind = "3dgc"
     surface_channels: int = 128
     channels: tuple[int, int, int, int] = (128, 256, 256, 512)
     supports: int = 7  # S support directions per output channel
@@ -47,6 +54,9 @@ class HeadsConfig:
     residual_point_channels: tuple[int, ...] = (128, 256, 512)
     residual_global_channels: tuple[int, ...] = (256, 128)
     dropout: float = 0.2  # before the last layer of the rotation and residual heads (FS-Net)
+    # False: no residual PointNet; translation = mean of the segmented points, size = the category mean
+    # (the paper's "w/o residual" ablation).
+    residual: bool = True
 
 
 @dataclass(frozen=True)
@@ -134,6 +144,8 @@ class FSNetConfig:
 def validate(config: FSNetConfig) -> None:
     """Raise ``ValueError`` naming the first inconsistent field."""
     enc = config.encoder
+    if enc.kind not in ENCODERS:
+        raise ValueError(f"unknown encoder kind {enc.kind!r}; one of {ENCODERS}")
     if config.rotation.name not in REPRESENTATIONS:
         raise ValueError(f"unknown rotation representation {config.rotation.name!r}; one of {REPRESENTATIONS}")
     if config.rotation.decoupled and config.rotation.name in ("matrix", "corners"):

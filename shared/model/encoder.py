@@ -150,3 +150,33 @@ class GCN3DEncoder(nn.Module):
         f4 = self.conv4(l2, pooled2, be, impl)
         return PointFeatures(maps=[f0, f1, f2, f3, f4], resolution=[0, 0, 1, 1, 2], up=hierarchy.up,
                              onehot=onehot, global_feature=f4.max(dim=1).values)
+
+
+class PointNetEncoder(nn.Module):
+    """A plain PointNet with the 3DGC encoder's widths: the ablation's "w/o 3DGC" (``EncoderConfig.kind``).
+
+    Five per-point layers ``3 -> surface -> c1 -> c2 -> c3 -> c4`` (BN and ReLU on all but the last, like
+    the 3DGC stack) on the centred points in length units; every map stays at full resolution, so the
+    heads read the same five maps and the same channel count as with 3DGC.
+    """
+
+    def __init__(self, config: EncoderConfig, length_unit_m: float) -> None:
+        super().__init__()
+        self.config = config
+        self.length_unit_m = length_unit_m
+        widths = [3, config.surface_channels, *config.channels]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:], strict=True))
+        self.norms = nn.ModuleList(nn.BatchNorm1d(b) for b in widths[1:-1])
+
+    def forward(self, points: torch.Tensor, onehot: torch.Tensor) -> PointFeatures:
+        """``points`` (B, N, 3) centred, metres; ``onehot`` (B, n_categories)."""
+        B, N, _ = points.shape
+        h = (points / self.length_unit_m).reshape(B * N, 3)
+        maps = []
+        for i, layer in enumerate(self.layers):
+            h = layer(h)
+            if i < len(self.norms):
+                h = torch.relu(self.norms[i](h))
+            maps.append(h.view(B, N, -1))
+        return PointFeatures(maps=maps, resolution=[0] * len(maps), up=[None], onehot=onehot,
+                             global_feature=maps[-1].max(dim=1).values)

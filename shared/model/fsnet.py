@@ -18,7 +18,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from shared.model.config import FSNetConfig
-from shared.model.encoder import GCN3DEncoder
+from shared.model.encoder import GCN3DEncoder, PointNetEncoder
 from shared.model.gcn3d import Impl, build_hierarchy
 from shared.model.gcn_ops import Backend, default_backend, gather_points
 from shared.model.heads import ReconstructionHead, ResidualPointNet, RotationHead, SegmentationHead
@@ -63,7 +63,8 @@ class FSNet(nn.Module):
         self.representation = make_representation(config.rotation, sym)
         self.register_buffer("mean_size_m", torch.tensor(config.mean_size_m, dtype=torch.float32), persistent=False)
         enc = config.encoder
-        self.encoder = GCN3DEncoder(enc)
+        self.encoder = (PointNetEncoder(enc, config.loss.length_unit_m) if enc.kind == "pointnet"
+                        else GCN3DEncoder(enc))
         point_channels = enc.surface_channels + sum(enc.channels[:3]) + enc.channels[3] + n_cat
         global_channels = enc.channels[3]
         h = config.heads
@@ -71,7 +72,9 @@ class FSNet(nn.Module):
         self.reconstruction_head = ReconstructionHead(point_channels, global_channels, h.rec_channels)
         self.rotation_head = RotationHead(point_channels, h.rot_point_channels, h.rot_global_channels,
                                      self.representation.groups, h.dropout)
-        self.residual_head = ResidualPointNet(h.residual_point_channels, h.residual_global_channels, n_cat, h.dropout)
+        # heads.residual=False (ablation): no residual network, t = centre of the segmented points, s = mean size.
+        self.residual_head = (ResidualPointNet(h.residual_point_channels, h.residual_global_channels, n_cat,
+                                               h.dropout) if h.residual else None)
 
     def kernel_backend(self, device: torch.device) -> Backend:
         """The 3DGC kernels this model uses on ``device`` (``native`` C++ on CPU when built, else ``torch``)."""
@@ -103,8 +106,11 @@ class FSNet(nn.Module):
         x = points - origin
         onehot = F.one_hot(category, len(cfg.categories)).to(points.dtype)
         backend = self.kernel_backend(points.device)
-        hierarchy = build_hierarchy(x, cfg.encoder.neighbours, cfg.encoder.pool_rate, backend, generator)
-        features = self.encoder(hierarchy, onehot, self.impl)
+        if cfg.encoder.kind == "pointnet":
+            features = self.encoder(x, onehot)
+        else:
+            hierarchy = build_hierarchy(x, cfg.encoder.neighbours, cfg.encoder.pool_rate, backend, generator)
+            features = self.encoder(hierarchy, onehot, self.impl)
 
         seg_logits = self.segmentation_head(features, self.impl)
         mask = seg_logits.argmax(dim=-1) == 1 if object_mask is None else object_mask.bool()
@@ -115,8 +121,11 @@ class FSNet(nn.Module):
         object_global = features.map_at(len(features.maps) - 1, index).max(dim=1).values
         reconstruction = self.reconstruction_head(features, index, object_global, self.impl) * unit
         rotation_raw = self.rotation_head(features, index, self.impl)
-        local = (gather_points(x, index) - selection.centre[:, None, :]) / unit
-        residual = self.residual_head(local, onehot)
+        if self.residual_head is not None:
+            local = (gather_points(x, index) - selection.centre[:, None, :]) / unit
+            residual = self.residual_head(local, onehot)
+        else:
+            residual = x.new_zeros(B, 6)
         t_res, s_res = residual[:, :3], residual[:, 3:]
         centre = selection.centre + origin[:, 0]
         rotation = self.representation.decode(rotation_raw, category)

@@ -203,7 +203,9 @@ class Trainer:
         train_state = {"rng": rng_state({}),
                        "config": self.config.to_dict(), "code_version": shared.__version__,
                        "replay": jsonable(self.source.stats())}
-        description = model_json(self.model, step=self.step, run=self.run_dir.name)
+        # The crop travels with the weights: inference must sample objects exactly as training did.
+        description = model_json(self.model, step=self.step, run=self.run_dir.name,
+                                 crop=jsonable(self.config.sample.crop))
         saved = save_checkpoint(self.run_dir, self.step, self.model.state_dict(), description,
                                 self.optimizer, train_state, keep_last=self.config.keep_last)
         self.last_checkpoint = saved

@@ -19,7 +19,7 @@ from shared.transport.settings import ZenohSettings
 class SceneSettings(FsnetSettings):
     """What the rendered frames show: shared by the stream and the dataset writer."""
 
-    seed: int = Field(default=0, ge=0, description="master seed; with --worker it fixes every frame")
+    seed: int = Field(default=0, ge=0, lt=2 ** 32, description="master seed; with --worker it fixes all frames")
     split: Literal["train", "test"] = Field(default="train", description="procedural instance split")
     categories: Annotated[tuple[Category, ...], NoDecode] = Field(
         default=parse_categories(None), description="object categories, comma-separated (default: all six)")
@@ -88,7 +88,7 @@ class RenderSettings(SceneSettings, ZenohSettings):
     """``fsnet render``: a worker streaming frames on ``fsnet/frames/<source>``."""
 
     source: str = Field(default="render-0", description="source id: the last chunk of the frames key")
-    worker: int = Field(default=0, ge=0, description="worker index: one seed, distinct frames per worker")
+    worker: int = Field(default=0, ge=0, lt=2 ** 32, description="worker index: distinct frames per worker")
     fps: float = Field(default=0.0, ge=0.0, le=1000.0, description="target frames per second, 0: unpaced")
     frames: int | None = Field(default=None, ge=1, description="frames to publish, default: no limit")
     views_per_scene: int = Field(default=4, ge=1, le=1000, description="consecutive frames showing one scene")

@@ -19,7 +19,7 @@ from shared.transport.settings import ZenohSettings
 class SceneSettings(FsnetSettings):
     """What the rendered frames show: shared by the stream and the dataset writer."""
 
-    seed: int = Field(default=0, ge=0, lt=2 ** 32, description="master seed; with --worker it fixes all frames")
+    seed: int = Field(default=0, ge=0, lt=2 ** 32, description="master seed; with --worker, fixes all frames")
     split: Literal["train", "test"] = Field(default="train", description="procedural instance split")
     categories: Annotated[tuple[Category, ...], NoDecode] = Field(
         default=parse_categories(None), description="object categories, comma-separated (default: all six)")

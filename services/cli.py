@@ -30,6 +30,81 @@ bench_app.command("serve")(infer_cli.bench_serve)
 
 JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the figures to PATH as flat JSON")]
 
+experiment_app = typer.Typer(no_args_is_help=True, help="The paper's studies: resumable trainings, a markdown table "
+                             "and a PNG plot each (docs/experiments.md).")
+app.add_typer(experiment_app, name="experiment")
+BudgetOpt = Annotated[str, typer.Option(help="smoke (seconds, wiring only), small (cpu preset, hours on 2 CPU cores) "
+                                             "or paper (paper preset, GPUs)")]
+TrainDirOpt = Annotated[Path, typer.Option("--train", help="BOP folder of the training frames")]
+ValDirOpt = Annotated[Path, typer.Option("--val", help="BOP folder of the validation split (selection)")]
+TestDirOpt = Annotated[Path, typer.Option("--test", help="BOP folder of the test split (reported)")]
+ExpOutOpt = Annotated[Path | None, typer.Option(help="experiment folder (default: runs/experiments/NAME-BUDGET)")]
+BoxesOpt = Annotated[str, typer.Option(help="2D boxes at evaluation: gt or jitter")]
+DevicesOpt = Annotated[str | None, typer.Option(help="comma-separated, e.g. cuda:0,cuda:1 (default: every CUDA "
+                                                     "device, one process each, else cpu)")]
+ThreadsOpt = Annotated[int, typer.Option(min=0, help="torch threads of CPU runs (0: torch's default)")]
+
+
+def _experiment(name: str, budget: str, train: Path, val: Path | None, test: Path, out: Path | None, boxes: str,
+                devices: str | None, torch_threads: int, **options: object) -> None:
+    from shared.experiments import EXPERIMENTS, DataPaths, ExperimentInterrupted, ExperimentSettings, SpecMismatchError
+    from shared.experiments import budget as budget_of
+    from shared.pipeline.signals import stop_event_on_signals
+
+    if boxes not in ("gt", "jitter"):
+        raise fail(f"--boxes {boxes!r}: use gt or jitter")
+    for flag, path in (("--train", train), ("--val", val), ("--test", test)):
+        if path is not None and not path.is_dir():
+            raise fail(f"{flag} {str(path)!r} is not a folder (docs/experiments.md gives the fsnet dataset recipe)")
+    try:
+        settings = ExperimentSettings(name, budget_of(name, budget), DataPaths(train, val, test),
+                                      out=out or Path("runs/experiments") / f"{name}-{budget}", boxes=boxes,
+                                      torch_threads=torch_threads or None,
+                                      devices=tuple(d.strip() for d in devices.split(",")) if devices else None)
+        report = EXPERIMENTS[name][1](settings, stop_event_on_signals(), **options)
+    except (SpecMismatchError, ExperimentInterrupted, ValueError, FileNotFoundError) as e:
+        raise fail(str(e), code=3) from None
+    typer.echo(report.markdown.read_text())
+    typer.echo(f"wrote {report.markdown}, {report.plot} and {report.json}")
+
+
+@experiment_app.command("rotations")
+def experiment_rotations(budget: BudgetOpt = "small", train: TrainDirOpt = Path("data/train"),
+                         test: TestDirOpt = Path("data/test"), out: ExpOutOpt = None, boxes: BoxesOpt = "gt",
+                         devices: DevicesOpt = None, torch_threads: ThreadsOpt = 1,
+                         tuned: Annotated[Path | None, typer.Option(help="an fvr-search folder: add its tuned FVR row")]
+                         = None) -> None:
+    """Every rotation representation, joint and decoupled, same data, seeds and steps: the rotation error table."""
+    from shared.experiments.rotations import load_tuned
+
+    options = {"tuned": load_tuned(tuned)} if tuned else {}
+    _experiment("rotations", budget, train, None, test, out, boxes, devices, torch_threads, **options)
+
+
+@experiment_app.command("fvr-search")
+def experiment_fvr_search(budget: BudgetOpt = "small", train: TrainDirOpt = Path("data/train"),
+                          val: ValDirOpt = Path("data/val"), test: TestDirOpt = Path("data/test"),
+                          out: ExpOutOpt = None, boxes: BoxesOpt = "gt", devices: DevicesOpt = None,
+                          torch_threads: ThreadsOpt = 1) -> None:
+    """The paper's FVR search: L, then theta_g, then theta_r; selected on --val, reported on --test."""
+    _experiment("fvr-search", budget, train, val, test, out, boxes, devices, torch_threads)
+
+
+@experiment_app.command("ablation")
+def experiment_ablation(budget: BudgetOpt = "small", train: TrainDirOpt = Path("data/train"),
+                        test: TestDirOpt = Path("data/test"), out: ExpOutOpt = None, boxes: BoxesOpt = "gt",
+                        devices: DevicesOpt = None, torch_threads: ThreadsOpt = 1) -> None:
+    """DEF, OPR, residual network and 3DGC vs PointNet on/off: IoU50, IoU90, 10°10cm, 10°5cm, 5°5cm, 2°2cm."""
+    _experiment("ablation", budget, train, None, test, out, boxes, devices, torch_threads)
+
+
+@experiment_app.command("data-size")
+def experiment_data_size(budget: BudgetOpt = "small", train: TrainDirOpt = Path("data/train"),
+                         test: TestDirOpt = Path("data/test"), out: ExpOutOpt = None, boxes: BoxesOpt = "gt",
+                         devices: DevicesOpt = None, torch_threads: ThreadsOpt = 1) -> None:
+    """Accuracy vs the share of the training scenes, with and without the 3D deformation (DEF)."""
+    _experiment("data-size", budget, train, None, test, out, boxes, devices, torch_threads)
+
 
 @app.callback()
 def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="debug logging")] = False) -> None:

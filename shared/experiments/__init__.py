@@ -1,0 +1,44 @@
+"""The paper's studies as resumable experiments (docs/experiments.md).
+
+Each experiment plans its runs (:class:`~shared.experiments.config.RunSpec`) for a budget, trains and
+evaluates them with :func:`~shared.experiments.runner.run_specs` (resumable; one process per CUDA
+device), and writes ``results.md`` (tables in the paper's layout), a PNG plot and ``results.json``.
+
+- :mod:`shared.experiments.rotations`: rotation representations ("Rotation error comparison").
+- :mod:`shared.experiments.fvr_search`: the FVR length / angle search (validation selects, test reports).
+- :mod:`shared.experiments.ablation`: DEF, OPR, residual network, 3DGC vs PointNet ("Ablation studies").
+- :mod:`shared.experiments.data_size`: accuracy vs training-set share, with and without DEF.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from shared.experiments import ablation, data_size, fvr_search, rotations
+from shared.experiments.config import Budget, DataPaths, ExperimentSettings, RunSpec
+from shared.experiments.report import ExperimentReport
+from shared.experiments.runner import ExperimentInterrupted, RunResult, SpecMismatchError, run_specs
+
+#: name -> (budgets, runner(settings, stop, **options))
+EXPERIMENTS: dict[str, tuple[dict[str, Budget], Callable[..., ExperimentReport]]] = {
+    rotations.EXPERIMENT: (rotations.BUDGETS, rotations.run_rotations),
+    fvr_search.EXPERIMENT: (fvr_search.BUDGETS, fvr_search.run_fvr_search),
+    ablation.EXPERIMENT: (ablation.BUDGETS, ablation.run_ablation),
+    data_size.EXPERIMENT: (data_size.BUDGETS, data_size.run_data_size),
+}
+
+
+def budget(experiment: str, name: str) -> Budget:
+    """The budget ``name`` (smoke, small, paper) of ``experiment``."""
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {experiment!r}; one of {sorted(EXPERIMENTS)}")
+    budgets = EXPERIMENTS[experiment][0]
+    if name not in budgets:
+        raise ValueError(f"unknown budget {name!r}; one of {list(budgets)}")
+    return budgets[name]
+
+
+__all__ = [
+    "EXPERIMENTS", "Budget", "DataPaths", "ExperimentInterrupted", "ExperimentReport", "ExperimentSettings",
+    "RunResult", "RunSpec", "SpecMismatchError", "budget", "run_specs",
+]

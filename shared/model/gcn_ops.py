@@ -58,13 +58,16 @@ def _native_fn(name: str, dtype: torch.dtype):
     return getattr(lib, f"fsnet_{name}_{_NATIVE_DTYPES[dtype]}")
 
 
-def _use_native(backend: Backend, *tensors: torch.Tensor) -> bool:
+def _use_native(backend: Backend, tensor: torch.Tensor, dtype: torch.dtype | None = None) -> bool:
+    """Whether to run the native kernel: asked for, and the data is CPU float32/float64.
+
+    Other dtypes (bfloat16 under autocast) take the torch kernels; another device is a caller's error.
+    """
     if backend != "native":
         return False
-    t = tensors[0]
-    if t.device.type != "cpu" or t.dtype not in _NATIVE_DTYPES:
-        raise ValueError(f"the native backend needs CPU float32/float64 tensors, got {t.device} {t.dtype}")
-    return True
+    if tensor.device.type != "cpu":
+        raise ValueError(f"the native backend runs on the CPU, got a tensor on {tensor.device}")
+    return (dtype or tensor.dtype) in _NATIVE_DTYPES
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -292,7 +295,7 @@ def gcn_aggregate(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor, 
         support: (3, S * C) unit support directions.
         linear_out: (B, N, (S + 1) * C) centre channels then support channels, or ``None`` (surface conv).
         channels: C.
-        backend: ``native`` (CPU float32/float64) or ``torch`` (any device).
+        backend: ``native`` (CPU; float32/float64, other dtypes fall back to torch) or ``torch`` (any device).
     Returns:
         (B, N, C), differentiable in ``support`` and ``linear_out``.
     """
@@ -303,11 +306,9 @@ def gcn_aggregate(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor, 
     if linear_out is not None and linear_out.shape[-1] != channels + support.shape[1]:
         raise ValueError(f"linear_out has {linear_out.shape[-1]} channels, expected {channels + support.shape[1]}")
     dtype = support.dtype if linear_out is None else linear_out.dtype
-    if _use_native(backend, dirs):
-        dirs = dirs.to(dtype).contiguous()
-        support = support.contiguous()
-        nbr = nbr.contiguous()
-    else:
-        dirs = dirs.to(dtype)
-        support = support.to(dtype)
-    return _Aggregate.apply(dirs, nbr, support, linear_out, channels, backend)
+    dirs = dirs.to(dtype)
+    support = support.to(dtype)
+    if _use_native(backend, dirs, dtype):
+        return _Aggregate.apply(dirs.contiguous(), nbr.contiguous(), support.contiguous(), linear_out, channels,
+                                "native")
+    return _Aggregate.apply(dirs, nbr, support, linear_out, channels, "torch")

@@ -18,7 +18,12 @@ def paper_config() -> FSNetConfig:
 
 
 def cpu_config() -> FSNetConfig:
-    """The same network at a quarter of the width and half the points."""
+    """The same network at a quarter of the paper's widths (half in the residual PointNet), half the points.
+
+    Chosen by measurement (docs/model.md, "Choosing the cpu preset"): on a 2-core CPU training is
+    bound by the samples it sees, so the fastest candidate that keeps the design; it has a 5x margin
+    on the training target and a 2x margin on the latency target.
+    """
     return FSNetConfig(
         preset="cpu",
         num_points=512,

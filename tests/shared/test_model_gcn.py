@@ -190,3 +190,11 @@ def test_model_outputs_invariant_and_equivariant_to_shift_and_scale(encoder_setu
     # Translation = mean of the segmented points + a residual of the centred points: equivariant to shift.
     assert_close(shifted.translation_m.detach(), (out.translation_m + shift).detach(), atol=1e-8)
     assert_close(shifted.size_m.detach(), out.size_m.detach(), atol=1e-8)
+
+
+def test_bfloat16_takes_the_torch_kernels():
+    dirs, nbr, support, linear_out, C = _problem()
+    ref = gcn_aggregate_reference(dirs, nbr, support, linear_out, C)
+    out = gcn_aggregate(dirs, nbr, support.bfloat16(), linear_out.bfloat16(), C, "native")
+    assert out.dtype == torch.bfloat16
+    assert_close(out.detach().double(), ref.detach(), atol=0.1)

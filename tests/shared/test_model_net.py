@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from shared.geometry.rotations import is_rotation_matrix, rotation_error_deg
-from shared.model import FSNetConfig, HeadsConfig, RotationConfig, preset_config
+from shared.model import FSNet, FSNetConfig, HeadsConfig, RotationConfig, preset_config
 from shared.model.losses import chamfer_distance
 from shared.model.selection import select_object_points
 from shared.model.synthetic import synthetic_batch
@@ -68,9 +68,12 @@ def _tiny_config(**rotation):
                        rotation=RotationConfig(**rotation))
 
 
-@pytest.mark.parametrize("rotation", [{"name": "fvr"}, {"name": "corners", "decoupled": False}])
-def test_fast_network_matches_reference_outputs_and_gradients(rotation):
+@pytest.mark.parametrize("rotation,backend", [({"name": "fvr"}, "native"),
+                                              ({"name": "corners", "decoupled": False}, "native"),
+                                              ({"name": "fvr"}, "torch")])  # torch: the CUDA code path
+def test_fast_network_matches_reference_outputs_and_gradients(rotation, backend, monkeypatch):
     """The same weights through the fused path and the materialising baseline: same function."""
+    monkeypatch.setattr(FSNet, "kernel_backend", lambda self, device: backend)
     torch.manual_seed(0)
     cfg = _tiny_config(**rotation)
     fast = cfg.setup("fast").double()
@@ -206,3 +209,27 @@ def test_overfits_a_tiny_fixed_set():
         assert after[term] < before[term] / 3, term
     err = rotation_error_deg(out.rotation.double().numpy(), b["rotation"].double().numpy(), b["symmetric"].numpy())
     assert np.mean(err) < 30.0, err  # from ~120 degrees at random init
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_fast_matches_reference_and_trains():
+    """On CUDA the fast path (torch kernels) matches the reference, and a training step runs."""
+    device = torch.device("cuda")
+    torch.manual_seed(0)
+    cfg = _tiny_config()
+    fast = cfg.setup("fast").double().to(device)
+    ref = cfg.setup("reference").double().to(device)
+    ref.load_state_dict(fast.state_dict())
+    assert fast.kernel_backend(device) == "torch"
+    b = {k: (v.double() if v.is_floating_point() else v).to(device) for k, v in synthetic_batch(128, 4, 2).items()}
+    outs = []
+    for model in (fast, ref):
+        out = model(b["points"], b["category"], object_mask=b["seg"],
+                    generator=torch.Generator(device=device).manual_seed(5))
+        model.loss(out, b)["total"].backward()
+        outs.append(out)
+    assert_close(outs[0].rotation_raw.detach().cpu(), outs[1].rotation_raw.detach().cpu(), atol=1e-9)
+    for (n, p), (_, q) in zip(fast.named_parameters(), ref.named_parameters(), strict=True):
+        assert_close(p.grad.cpu(), q.grad.cpu(), atol=1e-9 * max(1.0, q.grad.abs().max().item()), what=n)
+    eval_out = fast.eval()(b["points"], b["category"])
+    assert eval_out.rotation.device.type == "cuda" and torch.isfinite(eval_out.translation_m).all()

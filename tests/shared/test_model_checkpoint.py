@@ -1,0 +1,134 @@
+"""Model checkpoints: safetensors + JSON round trip, preset refusal, malformed files, config JSON."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file, save_file
+
+from shared.model import (
+    FSNetConfig,
+    ModelCheckpointError,
+    PresetMismatchError,
+    RotationConfig,
+    build_model,
+    load_model,
+    model_json,
+    preset_config,
+    save_model,
+)
+from shared.model.synthetic import synthetic_batch
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    torch.manual_seed(0)
+    cfg = preset_config("cpu", rotation=RotationConfig(name="fvr", theta_r_deg=30.0, length_g=10.0, length_r=10.0))
+    model = cfg.setup()
+    b = synthetic_batch(cfg.num_points, 4, seed=0)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    for _ in range(2):  # move weights and BN statistics away from their initial values
+        loss = model.loss(model(b["points"], b["category"], object_mask=b["seg"]), b)["total"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    directory = save_model(tmp_path_factory.mktemp("ckpt") / "model", model, step=2, run="test")
+    return model.eval(), directory, b
+
+
+def test_round_trip_restores_the_same_network(trained):
+    model, directory, b = trained
+    assert sorted(p.name for p in directory.iterdir()) == ["model.json", "model.safetensors"]
+    loaded = load_model(directory, expected_preset="cpu")
+    assert not loaded.training
+    assert loaded.config == model.config  # the typed config, every nested field
+    state, loaded_state = model.state_dict(), loaded.state_dict()
+    assert state.keys() == loaded_state.keys()
+    assert all(torch.equal(state[k], loaded_state[k]) for k in state)
+    a = model(b["points"], b["category"])
+    c = loaded(b["points"], b["category"])
+    assert torch.equal(a.rotation, c.rotation) and torch.equal(a.translation_m, c.translation_m)
+    also = load_model(directory / "model.safetensors")  # the weights file path works too
+    assert also.config == model.config
+
+
+def test_json_describes_the_model(trained):
+    _, directory, _ = trained
+    description = json.loads((directory / "model.json").read_text())
+    assert description["format"] == "fsnet-model" and description["preset"] == "cpu"
+    assert description["representation"]["theta_r_deg"] == 30.0 and description["representation"]["name"] == "fvr"
+    assert description["categories"][0] == "bottle" and description["mean_size_m"]["mug"] == [0.146, 0.083, 0.114]
+    assert description["metadata"] == {"step": 2, "run": "test"}
+    assert FSNetConfig.from_dict(description["config"]) == preset_config(
+        "cpu", rotation=RotationConfig(name="fvr", theta_r_deg=30.0, length_g=10.0, length_r=10.0))
+
+
+def test_another_preset_is_refused_with_a_clear_message(trained):
+    _, directory, _ = trained
+    with pytest.raises(PresetMismatchError, match="holds a 'cpu' model, not 'paper'"):
+        load_model(directory, expected_preset="paper")
+
+
+def test_weights_that_do_not_fit_are_refused(trained, tmp_path):
+    model, directory, _ = trained
+    state = load_file(str(directory / "model.safetensors"))
+    description = json.loads((directory / "model.json").read_text())
+    wrong = dict(state)
+    wrong["encoder.conv1.weight"] = torch.zeros(3, 3)
+    with pytest.raises(ModelCheckpointError, match="do not fit"):
+        build_model(description, wrong)
+    missing = {k: v for k, v in state.items() if not k.startswith("rotation_head")}
+    with pytest.raises(ModelCheckpointError, match="do not fit"):
+        build_model(description, missing)
+    # A JSON that describes another network than the weights (here: another representation).
+    other = dict(description, config=preset_config("cpu", rotation=RotationConfig(name="quaternion")).to_dict())
+    with pytest.raises(ModelCheckpointError):
+        build_model(other, state)
+
+
+def test_malformed_checkpoints_are_refused(tmp_path, trained):
+    _, directory, _ = trained
+    with pytest.raises(ModelCheckpointError, match="not a model checkpoint"):
+        load_model(tmp_path)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    save_file({"x": torch.zeros(1)}, str(bad / "model.safetensors"))
+    (bad / "model.json").write_text("{not json")
+    with pytest.raises(ModelCheckpointError, match="not valid JSON"):
+        load_model(bad)
+    (bad / "model.json").write_text(json.dumps({"format": "something-else"}))
+    with pytest.raises(ModelCheckpointError, match="not an fsnet-model"):
+        load_model(bad)
+    description = json.loads((directory / "model.json").read_text())
+    description["config"]["encoder"]["colour"] = 3
+    (bad / "model.json").write_text(json.dumps(description))
+    with pytest.raises(ModelCheckpointError, match="unknown field"):
+        load_model(bad)
+
+
+def test_checkpoint_is_not_a_pickle(trained):
+    _, directory, _ = trained
+    head = (directory / "model.safetensors").read_bytes()[:16]
+    assert not head.startswith(b"\x80") and not head.startswith(b"PK")  # neither pickle nor torch zip
+
+
+def test_config_json_round_trip_and_validation():
+    for name in ("cpu", "paper"):
+        cfg = preset_config(name)
+        assert FSNetConfig.from_json(cfg.to_json()) == cfg
+    custom = dataclasses.replace(preset_config("cpu"), rotation=RotationConfig(name="euler", decoupled=False))
+    assert FSNetConfig.from_json(custom.to_json()).rotation.name == "euler"
+    with pytest.raises(ValueError, match="format_version"):
+        FSNetConfig.from_dict({**preset_config("cpu").to_dict(), "format_version": 99})
+    with pytest.raises(ValueError, match="too few"):
+        FSNetConfig(num_points=20)
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset_config("gpu")
+
+
+def test_model_json_is_json_serialisable(trained):
+    model, _, _ = trained
+    json.dumps(model_json(model, step=1))

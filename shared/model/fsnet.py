@@ -11,7 +11,7 @@ CONVENTIONS
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
@@ -45,10 +45,6 @@ class FSNetOutput:
     size_m: torch.Tensor  # (B, 3) metres, >= 1 mm
     green_vector: torch.Tensor | None  # (B, 3) camera frame, FVR / R6D: end minus start (length ~ L_g)
     red_vector: torch.Tensor | None  # (B, 3) camera frame, FVR / R6D (length ~ L_r)
-
-    def detach(self) -> FSNetOutput:
-        return FSNetOutput(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name).detach()
-                              for f in fields(self)})
 
 
 class FSNet(nn.Module):

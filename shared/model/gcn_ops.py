@@ -224,10 +224,10 @@ def _native_forward(dirs, nbr, support, linear_out, channels):
         feat = centre = None
         stride = 0
     else:
-        if linear_out.stride(-1) != 1 or linear_out.stride(1) != linear_out.shape[-1] \
-                or linear_out.stride(0) != N * linear_out.shape[-1]:
+        # Rows may be further apart than their width (a slice of a wider tensor): read them in place.
+        if linear_out.stride(-1) != 1 or linear_out.stride(0) != N * linear_out.stride(1):
             linear_out = linear_out.contiguous()
-        stride = linear_out.shape[-1]
+        stride = linear_out.stride(1)
         centre = linear_out
         feat = linear_out[..., channels:]
     _native_fn("gcn_forward", dtype)(_ptr(dirs), _ptr(nbr), _ptr(support), _ptr(feat), _ptr(centre), stride,

@@ -18,6 +18,7 @@ from shared.model.gcn_ops import (
     native_available,
     neighbour_directions,
 )
+from shared.model.native import unavailable_reason
 from shared.model.presets import cpu_config
 from shared.model.synthetic import synthetic_batch
 from tests.common import assert_close
@@ -28,7 +29,7 @@ BACKENDS = ["torch", pytest.param("native", marks=pytest.mark.skipif(not native_
 
 def test_native_kernels_build_here():
     # The CI machine has g++: the fast path must not silently degrade to the torch fallback there.
-    assert native_available()
+    assert native_available(), unavailable_reason()
 
 
 def _problem(B=2, N=60, K=7, S=3, C=5, dtype=torch.float64, seed=0):

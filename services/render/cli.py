@@ -29,17 +29,21 @@ FocalXOpt = Annotated[float | None, typer.Option("--fx", help="focal length x, p
 FocalYOpt = Annotated[float | None, typer.Option("--fy", help="focal length y, px [default: REAL275 scaled]")]
 CentreXOpt = Annotated[float | None, typer.Option("--cx", help="principal point x, px [default: REAL275]")]
 CentreYOpt = Annotated[float | None, typer.Option("--cy", help="principal point y, px [default: REAL275]")]
+MinDistanceOpt = Annotated[float | None, typer.Option(help="nearest camera distance, m [default: 0.4]")]
+MaxDistanceOpt = Annotated[float | None, typer.Option(help="farthest camera distance, m [default: 1.2]")]
 NoiseOpt = Annotated[bool | None, typer.Option("--depth-noise/--no-depth-noise",
                                                help="depth sensor model [default: on]")]
 
 
 def _scene_flags(seed: Any, split: Any, categories: Any, meshes: Any, mesh_units: Any, min_objects: Any,
                  max_objects: Any, max_distractors: Any, width: Any, height: Any, fx: Any, fy: Any, cx: Any,
-                 cy: Any, depth_noise: Any) -> dict[str, Any]:
+                 cy: Any, depth_noise: Any, min_distance_m: Any = None, max_distance_m: Any = None
+                 ) -> dict[str, Any]:
     return {"seed": seed, "split": split, "categories": categories, "meshes": meshes,
             "mesh_units": mesh_units, "min_objects": min_objects, "max_objects": max_objects,
             "max_distractors": max_distractors, "width": width, "height": height, "fx": fx, "fy": fy,
-            "cx": cx, "cy": cy, "depth_noise": depth_noise}
+            "cx": cx, "cy": cy, "depth_noise": depth_noise, "min_distance_m": min_distance_m,
+            "max_distance_m": max_distance_m}
 
 
 def render(
@@ -83,7 +87,7 @@ def dataset(
     mesh_units: MeshUnitsOpt = None, min_objects: MinObjectsOpt = None, max_objects: MaxObjectsOpt = None,
     max_distractors: DistractorsOpt = None, width: WidthOpt = None, height: HeightOpt = None,
     fx: FocalXOpt = None, fy: FocalYOpt = None, cx: CentreXOpt = None, cy: CentreYOpt = None,
-    depth_noise: NoiseOpt = None,
+    depth_noise: NoiseOpt = None, min_distance: MinDistanceOpt = None, max_distance: MaxDistanceOpt = None,
 ) -> None:
     """Write (or resume) a BOP-format dataset of rendered frames, with fsnet sidecars."""
     from tqdm import tqdm
@@ -95,7 +99,7 @@ def dataset(
         DatasetSettings, out=out, scenes=scenes, frames_per_scene=frames_per_scene,
         contact_sheet=contact_sheet,
         **_scene_flags(seed, split, categories, meshes, mesh_units, min_objects, max_objects, max_distractors,
-                       width, height, fx, fy, cx, cy, depth_noise))
+                       width, height, fx, fy, cx, cy, depth_noise, min_distance, max_distance))
     with tqdm(total=settings.scenes, unit="scene", desc=f"{settings.split} scenes") as bar:
         try:
             report = run_dataset(settings, on_scene=lambda _scene: bar.update())

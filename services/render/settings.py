@@ -31,6 +31,8 @@ class SceneSettings(FsnetSettings):
     min_objects: int = Field(default=1, ge=1, le=64, description="fewest objects per scene")
     max_objects: int = Field(default=5, ge=1, le=64, description="most objects per scene")
     max_distractors: int = Field(default=2, ge=0, le=16, description="most clutter shapes per scene")
+    min_distance_m: float = Field(default=0.4, gt=0.1, le=20.0, description="nearest camera distance, metres")
+    max_distance_m: float = Field(default=1.2, gt=0.1, le=20.0, description="farthest camera distance, metres")
     width: int = Field(default=REAL275_INTRINSICS.width, ge=16, le=4096, description="image width, pixels")
     height: int = Field(default=REAL275_INTRINSICS.height, ge=16, le=4096, description="image height, pixels")
     fx: float | None = Field(default=None, description="focal length x, pixels (default: REAL275 scaled)")
@@ -59,6 +61,8 @@ class SceneSettings(FsnetSettings):
     def _consistent(self) -> SceneSettings:
         if self.min_objects > self.max_objects:
             raise ValueError(f"min_objects {self.min_objects} > max_objects {self.max_objects}")
+        if self.min_distance_m > self.max_distance_m:
+            raise ValueError(f"min_distance_m {self.min_distance_m} > max_distance_m {self.max_distance_m}")
         try:
             check_render_intrinsics(self.intrinsics())
         except ValueError as e:
@@ -74,7 +78,8 @@ class SceneSettings(FsnetSettings):
 
     def scene_config(self) -> SceneConfig:
         return SceneConfig(objects=(self.min_objects, self.max_objects),
-                           distractors=(0, self.max_distractors))
+                           distractors=(0, self.max_distractors),
+                           camera_distance_m=(self.min_distance_m, self.max_distance_m))
 
     def noise_config(self) -> DepthNoiseConfig | None:
         return DepthNoiseConfig() if self.depth_noise else None

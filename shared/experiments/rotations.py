@@ -194,7 +194,8 @@ def plot(results: dict[str, RunResult], rows: list[RotationRow]):
         ax.set_xlim(0, 60)
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc="lower right")
     axes[0].set_ylabel("accuracy (%), mean over categories")
     return fig
 

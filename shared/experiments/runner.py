@@ -31,8 +31,10 @@ import queue as queue_module
 import threading
 import time
 import traceback
+import types
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from multiprocessing.reduction import ForkingPickler
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +51,15 @@ from shared.train.loop import Trainer
 from shared.train.sources import BatchSource
 
 log = logging.getLogger(__name__)
+
+
+
+def _mappingproxy(items: dict) -> types.MappingProxyType:
+    return types.MappingProxyType(items)
+
+
+# Run specs travel to the device workers pickled; the augmentation's rule table is a read-only mapping.
+ForkingPickler.register(types.MappingProxyType, lambda m: (_mappingproxy, (dict(m),)))
 
 SPEC_JSON = "spec.json"
 RESULT_JSON = "result.json"
@@ -198,7 +209,8 @@ def _train(settings: ExperimentSettings, spec: RunSpec, device: str, stop: threa
                       show_progress=False)
     result = trainer.run(stop)
     segment = {"from_step": start_step, "to_step": result.step, "wall_s": time.perf_counter() - started,
-               "samples_per_s": result.samples_per_s, "device": device, "train_frames": len(frames)}
+               "samples_per_s": result.samples_per_s, "device": device, "pid": os.getpid(),
+               "train_frames": len(frames)}
     _write_atomic(folder / TIMING_JSON, json.dumps({"segments": [*_segments(folder), segment]}, indent=2) + "\n")
     if result.stopped_early:
         log.info("%s: stopped at step %d (checkpointed); rerun to resume", spec.name, result.step)
@@ -283,6 +295,7 @@ def _run_parallel(settings: ExperimentSettings, pending: list[RunSpec], devices:
                   stop: threading.Event) -> list[str]:
     ctx = mp.get_context("spawn")
     tasks, errors = ctx.Queue(), ctx.Queue()
+    ForkingPickler.dumps((settings, pending))  # fail here, not silently in the queue's feeder thread
     for spec in pending:
         tasks.put(spec)
     for _ in devices:

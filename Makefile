@@ -9,7 +9,7 @@ STAMP_RUN := $(VENV)/.installed-run
 STAMP_DEV := $(VENV)/.installed-dev
 RUN_ARGS ?=
 
-.PHONY: run test install install-dev system-deps lint bench clean
+.PHONY: run test install install-dev system-deps lint bench results clean
 
 run: install system-deps
 	$(VENV)/bin/fsnet up $(RUN_ARGS)
@@ -49,6 +49,20 @@ system-deps:
 
 lint: install-dev
 	$(VENV)/bin/ruff check shared services tests
+
+# The fixed test split and its robustness variants (same scenes; noise off; a farther camera), then
+# `fsnet eval` of the shipped default model on each, then docs/results.md.
+FSNET := $(VENV)/bin/fsnet
+TEST_RECIPE := --split test --scenes 60 --frames-per-scene 2 --seed 1000
+results: install system-deps
+	$(FSNET) dataset --out data/test $(TEST_RECIPE)
+	$(FSNET) dataset --out data/test-clean $(TEST_RECIPE) --no-depth-noise
+	$(FSNET) dataset --out data/test-far $(TEST_RECIPE) --min-distance 1.2 --max-distance 2.0
+	$(FSNET) eval --checkpoint default --data data/test --out out/results/gt
+	$(FSNET) eval --checkpoint default --data data/test --boxes jitter --out out/results/jitter
+	$(FSNET) eval --checkpoint default --data data/test-clean --out out/results/clean
+	$(FSNET) eval --checkpoint default --data data/test-far --out out/results/far
+	$(PY) -m shared.evaluation.results_doc out/results docs/results.md models/default/TRAINING.md
 
 bench: install system-deps
 	$(VENV)/bin/fsnet bench all

@@ -1,0 +1,105 @@
+"""docs/results.md from the reports of ``make results`` (one ``fsnet eval`` output folder per setting).
+
+    python -m shared.evaluation.results_doc OUT_DIR DOC_PATH
+
+``OUT_DIR`` holds ``gt/``, ``jitter/``, ``clean/`` and ``far/`` (each with metrics.json, metrics.md,
+run.json and the curve PNGs); the curves of ``gt`` are copied next to the document.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+#: (folder, what the setting is) in the order of the robustness table.
+SETTINGS = (
+    ("gt", "ground-truth 2D boxes, sensor noise on (the main setting)"),
+    ("jitter", "2D boxes jittered like training (shift ±10 %, scale 0.9–1.2): the detector-like setting"),
+    ("clean", "ground-truth boxes, the same scenes rendered without sensor noise"),
+    ("far", "ground-truth boxes, camera 1.2–2.0 m away (training saw 0.4–1.2 m)"),
+)
+#: The issue's targets on the main setting: (operating point, minimum accuracy).
+TARGETS = (("iou50", 0.90), ("10deg5cm", 0.70), ("5deg5cm", 0.40))
+POINTS = ("iou25", "iou50", "iou75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm")
+
+
+def _load(folder: Path) -> tuple[dict, dict] | None:
+    if not (folder / "metrics.json").is_file():
+        return None
+    return json.loads((folder / "metrics.json").read_text()), json.loads((folder / "run.json").read_text())
+
+
+def robustness_table(out_dir: Path) -> list[str]:
+    lines = ["| setting | objects | IoU50 | 10°5cm | 5°5cm | rot err median (°) | trans err median (cm) |",
+             "|---|---|---|---|---|---|---|"]
+    for name, what in SETTINGS:
+        loaded = _load(out_dir / name)
+        if loaded is None:
+            continue
+        summary = loaded[0]["mean"]
+        acc, err = summary["accuracy"], summary["errors"]
+        lines.append(f"| {name}: {what} | {summary['n_objects']} | {100 * acc['iou50']:.1f} | "
+                     f"{100 * acc['10deg5cm']:.1f} | {100 * acc['5deg5cm']:.1f} | {err['rot_err_deg_median']:.1f} | "
+                     f"{err['trans_err_cm_median']:.2f} |")
+    return lines
+
+
+def targets_table(summary: dict) -> list[str]:
+    lines = ["| target | required | reached | met |", "|---|---|---|---|"]
+    for point, required in TARGETS:
+        reached = summary["mean"]["accuracy"][point]
+        lines.append(f"| {point} | ≥ {100 * required:.0f} % | {100 * reached:.1f} % | "
+                     f"{'yes' if reached >= required else f'no ({100 * (required - reached):.1f} points short)'} |")
+    return lines
+
+
+def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = None) -> Path:
+    main = _load(out_dir / "gt")
+    if main is None:
+        raise FileNotFoundError(f"{out_dir / 'gt' / 'metrics.json'} is missing: run make results first")
+    summary, run = main
+    images = doc.parent / "images"
+    images.mkdir(parents=True, exist_ok=True)
+    for png in ("accuracy_curves.png", "ap_curves.png"):
+        if (out_dir / "gt" / png).is_file():
+            shutil.copyfile(out_dir / "gt" / png, images / f"results_{png}")
+    overlay = sorted((out_dir / "gt" / "overlays").glob("*.png"))[:1]
+    if overlay:
+        shutil.copyfile(overlay[0], images / "results_overlay.png")
+    table = (out_dir / "gt" / "metrics.md").read_text().split("\n", 1)[1]
+    parts = [
+        "# Results of the default model",
+        "",
+        f"Model `{run['model_version']}` (`{run['checkpoint']}`, weights SHA-256 `{run['sha256'][:16]}…`) on the fixed "
+        f"test split `{run['data']}` ({run['frames']} frames, unseen instances, sensor noise on). Regenerate "
+        "everything on this page with `make results` (the dataset recipes and commands are in the Makefile); "
+        "`fsnet eval --checkpoint default --data data/test` reproduces the main table.",
+        "",
+        "## Targets",
+        "",
+        *targets_table(summary),
+        "",
+        "## Robustness",
+        "",
+        *robustness_table(out_dir),
+        "",
+        "## Main table (ground-truth boxes)",
+        table.strip(),
+        "",
+        "![accuracy curves](images/results_accuracy_curves.png)",
+        "",
+    ]
+    if overlay:
+        parts += ["![qualitative overlay: ground truth white, prediction blue, FVR green / red vectors]"
+                  "(images/results_overlay.png)", ""]
+    if training_notes is not None and training_notes.is_file():
+        parts += ["## How the model was trained", "", training_notes.read_text().strip(), ""]
+    doc.write_text("\n".join(parts) + "\n")
+    return doc
+
+
+if __name__ == "__main__":
+    notes = Path(sys.argv[3]) if len(sys.argv) > 3 else None
+    print(write_results_doc(Path(sys.argv[1]), Path(sys.argv[2]), notes))  # noqa: T201

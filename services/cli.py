@@ -77,7 +77,10 @@ def experiment_rotations(budget: BudgetOpt = "small", train: TrainDirOpt = Path(
     """Every rotation representation, joint and decoupled, same data, seeds and steps: the rotation error table."""
     from shared.experiments.rotations import load_tuned
 
-    options = {"tuned": load_tuned(tuned)} if tuned else {}
+    try:
+        options = {"tuned": load_tuned(tuned)} if tuned else {}
+    except (OSError, KeyError, ValueError) as e:
+        raise fail(f"--tuned {str(tuned)!r}: no fvr-search selection there ({e})") from None
     _experiment("rotations", budget, train, None, test, out, boxes, devices, torch_threads, **options)
 
 

@@ -76,7 +76,7 @@ SWITCHES: tuple[tuple[str, str, str], ...] = (("DEF", "med5", "med4"), ("OPR", "
 
 BUDGETS: dict[str, Budget] = {
     "smoke": Budget("smoke", "cpu", steps=2, batch_size=4, lr_decay_every=1000, warmup_steps=1, checkpoint_every=1,
-                    eval_max_frames=2, rows=("med5", "med4", "no-residual", "pointnet")),
+                    eval_max_frames=1, rows=("med5", "med4", "no-residual", "pointnet")),
     "small": Budget("small", "cpu", steps=600, batch_size=32, lr_decay_every=200, warmup_steps=60,
                     checkpoint_every=200),
     "paper": Budget("paper", "paper", steps=60_000, batch_size=32, lr_decay_every=20_000, warmup_steps=100,

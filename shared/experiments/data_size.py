@@ -25,7 +25,7 @@ SUBSET_SEED = 0
 
 BUDGETS: dict[str, Budget] = {
     "smoke": Budget("smoke", "cpu", steps=2, batch_size=4, lr_decay_every=1000, warmup_steps=1, checkpoint_every=1,
-                    eval_max_frames=2, fractions=(0.5, 1.0)),
+                    eval_max_frames=1, fractions=(0.5, 1.0)),
     "small": Budget("small", "cpu", steps=500, batch_size=32, lr_decay_every=167, warmup_steps=50,
                     checkpoint_every=250, fractions=(0.05, 0.1, 0.2, 0.5, 1.0)),
     "paper": Budget("paper", "paper", steps=60_000, batch_size=32, lr_decay_every=20_000, warmup_steps=100,

@@ -33,7 +33,7 @@ STAGES = ("length", "theta_g_deg", "theta_r_deg")
 
 BUDGETS: dict[str, Budget] = {
     "smoke": Budget("smoke", "cpu", steps=2, batch_size=4, lr_decay_every=1000, warmup_steps=1, checkpoint_every=1,
-                    eval_max_frames=2, lengths=(1.0, 10.0), angles_deg=(0.0, 180.0)),
+                    eval_max_frames=1, lengths=(1.0, 10.0), angles_deg=(0.0, 180.0)),
     "small": Budget("small", "cpu", steps=200, batch_size=32, lr_decay_every=67, warmup_steps=20,
                     checkpoint_every=100),
     "paper": Budget("paper", "paper", steps=60_000, batch_size=32, lr_decay_every=20_000, warmup_steps=100,

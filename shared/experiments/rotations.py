@@ -72,7 +72,7 @@ def table_rows(tuned: RotationConfig | None = None) -> list[RotationRow]:
 
 BUDGETS: dict[str, Budget] = {
     "smoke": Budget("smoke", "cpu", steps=2, batch_size=4, lr_decay_every=1000, warmup_steps=1, checkpoint_every=1,
-                    seeds=(0, 1), eval_max_frames=2, rows=("fvr-dec", "r6d-dec", "quaternion-joint")),
+                    seeds=(0, 1), eval_max_frames=1, rows=("fvr-dec", "r6d-dec", "quaternion-joint")),
     "small": Budget("small", "cpu", steps=400, batch_size=32, lr_decay_every=134, warmup_steps=40,
                     checkpoint_every=100, seeds=(0, 1, 2)),
     "paper": Budget("paper", "paper", steps=60_000, batch_size=32, lr_decay_every=20_000, warmup_steps=100,

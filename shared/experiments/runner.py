@@ -261,7 +261,13 @@ def run_specs(settings: ExperimentSettings, specs: Sequence[RunSpec], stop: thre
         for spec in pending:
             if stop.is_set():
                 break
-            execute_run(settings, spec, devices[0], stop)
+            try:
+                execute_run(settings, spec, devices[0], stop)
+            except (SpecMismatchError, KeyboardInterrupt):
+                raise
+            except Exception as e:  # one broken run does not cost the others; the error is reported at the end
+                log.exception("%s failed on %s", spec.name, devices[0])
+                failures.append(f"{spec.name} on {devices[0]}: {type(e).__name__}: {e}")
     results = {s.name: load_result(settings, s) for s in specs}
     missing = [name for name, r in results.items() if r is None]
     if missing:

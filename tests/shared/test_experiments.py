@@ -252,6 +252,17 @@ def test_an_interrupted_run_resumes_from_its_checkpoint_and_reports_all_its_time
     assert result.train_frames == 1 == len(load_training_frames(bop).subset(0.5, spec.subset_seed))
 
 
+def test_a_failing_run_is_reported_and_does_not_stop_the_others(bop, tmp_path):
+    budget = dataclasses.replace(ablation.BUDGETS["smoke"], steps=1, rows=("med5",), eval_max_frames=1)
+    settings = dataclasses.replace(settings_for("ablation", budget, bop, tmp_path / "fail"),
+                                   data=DataPaths(bop, None, bop))
+    good = ablation.plan(budget)[0]
+    bad = dataclasses.replace(good, name="needs-val", eval_splits=("val",))  # no val split: fails after training
+    with pytest.raises(ExperimentInterrupted, match="needs-val on cpu: ValueError: this experiment needs a val"):
+        run_specs(settings, [bad, good])
+    assert (run_dir(settings, good) / RESULT_JSON).is_file() and not (run_dir(settings, bad) / RESULT_JSON).exists()
+
+
 @pytest.mark.slow
 def test_several_devices_get_one_worker_process_each(bop, tmp_path):
     budget = dataclasses.replace(ablation.BUDGETS["smoke"], rows=("med5", "pointnet"), eval_max_frames=1)
@@ -264,14 +275,15 @@ def test_several_devices_get_one_worker_process_each(bop, tmp_path):
 
 @pytest.mark.slow
 def test_fvr_search_selects_stage_by_stage_and_writes_its_selection(bop, tmp_path):
-    budget = dataclasses.replace(fvr_search.BUDGETS["smoke"], eval_max_frames=1)
+    budget = dataclasses.replace(fvr_search.BUDGETS["smoke"], lengths=(1.0,), angles_deg=(0.0, 180.0))
     settings = settings_for("fvr-search", budget, bop, tmp_path / "fvr")
     report = fvr_search.run_fvr_search(settings)
     selection = json.loads((tmp_path / "fvr" / "selection.json").read_text())
-    assert len(report.results) == 4  # 2 lengths + 1 new theta_g + 1 new theta_r
+    assert len(report.results) == 3  # L = 1; theta_g = 180 (0 is stage 1's run); theta_r = 180 (0 is stage 2's)
     val = {n: r.figures["val"]["mean"]["errors"]["rot_err_deg_mean"] for n, r in report.results.items()}
-    first = min((fvr_search.run_name(L, 0, 0, 0) for L in (1.0, 10.0)), key=lambda n: val[n])
-    assert selection["per_stage"]["length"] == report.results[first].tags["length"]
+    theta_g = min((fvr_search.run_name(1.0, g, 0, 0) for g in (0.0, 180.0)), key=lambda n: val[n])
+    assert selection["per_stage"]["theta_g_deg"] == report.results[theta_g].tags["theta_g_deg"]
+    assert fvr_search.run_name(1.0, selection["per_stage"]["theta_g_deg"], 180.0, 0) in report.results
     assert selection["run"] in report.results and "FS-Net+FVR+θg*+θr*+L*" in report.markdown.read_text()
     tuned = rotations.load_tuned(tmp_path / "fvr")
     assert (tuned.length_g, tuned.theta_g_deg, tuned.theta_r_deg) == tuple(

@@ -166,3 +166,13 @@ def test_a_mesh_too_big_for_the_table_is_named(tmp_path):
 def test_absurd_intrinsics_are_named(field, value, match):
     with pytest.raises(ValueError, match=match):
         check_render_intrinsics(REAL275_INTRINSICS.model_copy(update={field: value}))
+
+
+def test_seed_streams_are_distinct_and_32_bit():
+    seeds = [FrameSeeds(7, w) for w in range(4)]
+    states = {tuple(s.scene_rng(i).integers(0, 2 ** 62, 4)) for s in seeds for i in range(5)}
+    states |= {tuple(s.view_rng(i, v).integers(0, 2 ** 62, 4))
+               for s in seeds for i in range(5) for v in range(3)}
+    assert len(states) == 4 * 5 + 4 * 5 * 3
+    with pytest.raises(ValueError, match="seed"):
+        FrameSeeds(2 ** 32 + 5, 2)  # would alias seed 5, worker 1's views

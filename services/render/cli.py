@@ -37,8 +37,7 @@ NoiseOpt = Annotated[bool | None, typer.Option("--depth-noise/--no-depth-noise",
 
 def _scene_flags(seed: Any, split: Any, categories: Any, meshes: Any, mesh_units: Any, min_objects: Any,
                  max_objects: Any, max_distractors: Any, width: Any, height: Any, fx: Any, fy: Any, cx: Any,
-                 cy: Any, depth_noise: Any, min_distance_m: Any = None, max_distance_m: Any = None
-                 ) -> dict[str, Any]:
+                 cy: Any, depth_noise: Any, min_distance_m: Any, max_distance_m: Any) -> dict[str, Any]:
     return {"seed": seed, "split": split, "categories": categories, "meshes": meshes,
             "mesh_units": mesh_units, "min_objects": min_objects, "max_objects": max_objects,
             "max_distractors": max_distractors, "width": width, "height": height, "fx": fx, "fy": fy,
@@ -56,7 +55,7 @@ def render(
     mesh_units: MeshUnitsOpt = None, min_objects: MinObjectsOpt = None, max_objects: MaxObjectsOpt = None,
     max_distractors: DistractorsOpt = None, width: WidthOpt = None, height: HeightOpt = None,
     fx: FocalXOpt = None, fy: FocalYOpt = None, cx: CentreXOpt = None, cy: CentreYOpt = None,
-    depth_noise: NoiseOpt = None,
+    depth_noise: NoiseOpt = None, min_distance: MinDistanceOpt = None, max_distance: MaxDistanceOpt = None,
     zenoh_mode: ZenohModeOpt = None, zenoh_connect: ZenohConnectOpt = None,
     zenoh_listen: ZenohListenOpt = None,
 ) -> None:
@@ -68,7 +67,7 @@ def render(
     settings = settings_or_exit(
         RenderSettings, source=source, worker=worker, fps=fps, frames=frames, views_per_scene=views_per_scene,
         **_scene_flags(seed, split, categories, meshes, mesh_units, min_objects, max_objects, max_distractors,
-                       width, height, fx, fy, cx, cy, depth_noise),
+                       width, height, fx, fy, cx, cy, depth_noise, min_distance, max_distance),
         **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
     try:
         report = run_render(settings, stop_event_on_signals())
@@ -105,6 +104,10 @@ def dataset(
             report = run_dataset(settings, on_scene=lambda _scene: bar.update())
         except ValueError as e:  # bad meshes, nothing fits on the table, a mismatching dataset folder
             raise fail(str(e)) from None
+        except KeyboardInterrupt:
+            # The scene being written has no scene_gt.json yet: a rerun redoes it from scratch.
+            raise fail(f"interrupted after {bar.n} of {settings.scenes} scenes; run the same command "
+                       "again to resume", code=130) from None
     typer.echo(f"{settings.out}: {report.written} scenes written ({report.frames} frames), "
                f"{report.skipped} already complete")
 

@@ -189,6 +189,7 @@ class MicroBatcher:
         self._metrics.batch_seconds.observe(model_s)
         start = 0
         for job in jobs:
+            self._metrics.queue_wait_seconds.observe(started - job.enqueued)
             job.future.set_result(BatchOutput(prediction.rows(start, start + job.size), model.info, 1e3 * model_s,
                                               1e3 * (started - job.enqueued), len(category)))
             start += job.size

@@ -140,8 +140,8 @@ class Estimator:
         ok = sum(o.error is None for o in objects)
         self._metrics.objects.labels(result="ok").inc(ok)
         self._metrics.objects.labels(result="error").inc(len(objects) - ok)
-        timing = TimingMs(decode=frame.decode_ms, preprocess=prepared.preprocess_ms,
-                          queue=output.queue_ms if output else 0.0, model=output.model_ms if output else 0.0,
+        # decode covers everything before the network: image decoding and the crop of every object.
+        timing = TimingMs(decode=frame.decode_ms + prepared.preprocess_ms, model=output.model_ms if output else 0.0,
                           total=1e3 * (time.monotonic() - prepared.started))
         estimate = PoseEstimate(model_version=output.model.version if output else prepared.model_version,
                                 camera_id=frame.camera_id, frame_id=frame.frame_id, stamp_ns=frame.stamp_ns,

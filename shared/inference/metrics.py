@@ -25,6 +25,8 @@ class InferenceMetrics:
                                         buckets=_BATCH_BUCKETS, registry=r)
         self.batch_seconds = Histogram("fsnet_batch_duration_seconds", "network forward time per batch",
                                        buckets=_LATENCY_BUCKETS, registry=r)
+        self.queue_wait_seconds = Histogram("fsnet_queue_wait_seconds", "time a request waited for its batch",
+                                            buckets=_LATENCY_BUCKETS, registry=r)
         self.queue_depth = Gauge("fsnet_queue_depth", "requests waiting for the inference worker", registry=r)
         self.objects = Counter("fsnet_objects", "objects answered, by result (ok or error)", ["result"], registry=r)
         self.model_info = Gauge("fsnet_model_info", "1 for the model version being served", ["version"], registry=r)

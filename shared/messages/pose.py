@@ -87,8 +87,6 @@ class TimingMs(Message):
     decode: float = Field(ge=0)
     model: float = Field(ge=0)
     total: float = Field(ge=0)
-    preprocess: float = Field(default=0.0, ge=0, description="cropping and sampling the object points")
-    queue: float = Field(default=0.0, ge=0, description="waiting for the inference worker")
 
 
 class PoseEstimate(Message):

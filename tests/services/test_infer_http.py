@@ -199,6 +199,7 @@ def test_metrics_count_what_happened(client):
                  'fsnet_http_responses_total{route="/estimate",status="200"}',
                  'fsnet_http_responses_total{route="/estimate",status="400"}',
                  "fsnet_batch_objects_count", "fsnet_batch_requests_count", "fsnet_queue_depth 0.0",
+                 "fsnet_queue_wait_seconds_count",
                  f'fsnet_model_info{{version="{version}"}} 1.0', 'fsnet_objects_total{result="ok"}',
                  "fsnet_poses_published_total", "fsnet_zenoh_rejected_payloads 0.0"]:
         assert line in text, line

@@ -36,5 +36,7 @@ RUN pip install --no-deps /src && rm -rf /src
 RUN useradd --create-home --uid 1000 fsnet && mkdir -p /runs /data && chown fsnet:fsnet /runs /data
 USER fsnet
 WORKDIR /home/fsnet
+# The shipped default model: `fsnet serve` and `fsnet eval --checkpoint default` find it at models/default.
+COPY --chown=fsnet:fsnet models /home/fsnet/models
 ENTRYPOINT []
 CMD ["fsnet", "--help"]

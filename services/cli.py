@@ -193,6 +193,33 @@ def router(
         raise fail(str(e)) from None
 
 
+@bench_app.command("model")
+def bench_model(
+    presets: Annotated[str, typer.Option(help="comma-separated presets")] = "cpu,paper",
+    device: Annotated[str | None, typer.Option(help="cpu or cuda [default: cuda when available]")] = None,
+    reference: Annotated[bool, typer.Option(help="also time the eager gcn3d-style reference")] = True,
+    json_path: JsonOpt = None,
+) -> None:
+    """FS-Net inference latency (batch 1, 8) and training throughput (batch 32) vs an eager reference."""
+    from shared.bench.model import run_model_bench
+    from shared.bench.report import write_json
+
+    figures = run_model_bench(tuple(p.strip() for p in presets.split(",") if p.strip()), device=device,
+                              reference=reference, progress=typer.echo)
+    write_json(json_path, figures)
+
+
+@bench_app.command("all")
+def bench_all(
+    out: Annotated[Path, typer.Option(help="folder for bench.json and bench.md")] = Path("docs/bench"),
+) -> None:
+    """Run the transport, render, model and serve benchmarks; write bench.json and a markdown summary."""
+    from shared.bench.summary import run_all_benchmarks
+
+    paths = run_all_benchmarks(out, echo=typer.echo)
+    typer.echo(f"wrote {', '.join(str(p) for p in paths)}")
+
+
 @bench_app.command("transport")
 def bench_transport(
     frames: Annotated[int, typer.Option(min=10, help="frames in the throughput phase")] = 2000,

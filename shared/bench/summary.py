@@ -1,0 +1,64 @@
+"""``fsnet bench all``: every benchmark in one run, on one machine, with its description."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from shared.bench.report import machine_description, write_json
+
+#: The issue targets each figure is read against: (key, comparison, bound).
+TARGETS: tuple[tuple[str, str, float], ...] = (
+    ("transport.frames_per_s", ">=", 1000.0), ("transport.ratio", ">=", 0.6),
+    ("render.service_fps", ">=", 10.0), ("render.ratio", ">=", 0.6), ("render.ratio_no_visibility", ">=", 0.85),
+    ("model.paper_train_speedup", ">=", 3.0), ("model.cpu_train_samples_per_s", ">=", 20.0),
+    ("model.cpu_infer_ms_b1", "<=", 15.0),
+    ("serve.p50_ms_1obj", "<=", 40.0), ("serve.p50_ms_5obj", "<=", 100.0), ("serve.concurrent_errors", "<=", 0.0),
+)
+
+
+def _benchmarks() -> dict[str, Callable[[], dict[str, Any]]]:
+    from shared.bench.model import run_model_bench
+    from shared.bench.render import run_render_bench
+    from shared.bench.serve import run_serve_bench
+    from shared.bench.transport import run_transport_bench
+
+    serve_command = [sys.executable, "-m", "services", "serve", "--no-watch"]
+    return {"transport": run_transport_bench, "render": run_render_bench, "model": run_model_bench,
+            "serve": lambda: run_serve_bench(server_command=serve_command)}
+
+
+def run_all_benchmarks(out_dir: Path, echo: Callable[[str], None] = print) -> list[Path]:
+    figures: dict[str, Any] = {}
+    for name, bench in _benchmarks().items():
+        echo(f"--- bench {name}")
+        started = time.perf_counter()
+        for key, value in bench().items():
+            figures[f"{name}.{key}"] = value
+        figures[f"{name}.wall_s"] = round(time.perf_counter() - started, 1)
+    machine = machine_description()
+    json_path = Path(out_dir) / "bench.json"
+    write_json(json_path, {**figures, **{f"machine.{k}": v for k, v in machine.items()}})
+    md_path = Path(out_dir) / "bench.md"
+    md_path.write_text(summary_markdown(figures, machine))
+    return [json_path, md_path]
+
+
+def summary_markdown(figures: dict[str, Any], machine: dict[str, Any]) -> str:
+    lines = ["# Benchmarks", "", f"`fsnet bench all` on {machine['cpu_count']} CPU(s) ({machine['processor']}), "
+             f"Python {machine['python']}, {time.strftime('%Y-%m-%d')}.", "",
+             "| figure | value | target | met |", "|---|---|---|---|"]
+    targets = {key: (op, bound) for key, op, bound in TARGETS}
+    for key, value in figures.items():
+        if key.endswith(".wall_s") or not isinstance(value, int | float):
+            continue
+        target, met = "", ""
+        if key in targets:
+            op, bound = targets[key]
+            target = f"{op} {bound:g}"
+            met = "yes" if (value >= bound if op == ">=" else value <= bound) else "no"
+        lines.append(f"| `{key}` | {value:.4g} | {target} | {met} |")
+    return "\n".join(lines) + "\n"

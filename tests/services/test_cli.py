@@ -10,8 +10,9 @@ from typer.testing import CliRunner
 
 from services.cli import app
 
-SUBCOMMANDS = [["render"], ["dataset"], ["train"], ["serve"], ["eval"], ["up"], ["bench"],
-               ["bench", "transport"], ["bench", "render"]]
+SUBCOMMANDS = [["render"], ["dataset"], ["train"], ["serve"], ["watch"], ["eval"], ["up"], ["router"], ["bench"],
+               ["bench", "transport"], ["bench", "render"], ["bench", "model"], ["bench", "serve"], ["bench", "all"],
+               ["experiment"]]
 
 
 def test_top_level_help_lists_every_subcommand():

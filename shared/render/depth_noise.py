@@ -27,10 +27,11 @@ in docs/rendering.md), applied to the noise-free depth ``z`` of every pixel:
    ``[min_range_m, max_range_m]``.
 
 Speed (it runs on every streamed frame): one compiled pass over the image (numba, releasing
-the GIL, so it can run beside the renderer), driven by three 16-bit uniforms per pixel from the
-caller's NumPy generator. Gaussian draws index an inverse-normal-CDF table (2^16 levels, exact to
-1/65536 in probability); the functions of theta are tabulated over cos^2(theta) at 2^13 levels
-(under 0.1 degree near grazing angles).
+the GIL, so it can run beside the renderer). Randomness: one 64-bit key per frame from the
+caller's NumPy generator; each pixel's uniforms are bits of splitmix64(key, pixel index): two
+bytes for the lateral offsets, 12 bits indexing an inverse-normal-CDF table (2^12
+equal-probability levels, small enough for the L1 cache), 16 bits for the dropout. The functions
+of theta are tabulated over cos^2(theta) at 2^13 levels (under 0.1 degree near grazing angles).
 """
 
 from __future__ import annotations
@@ -89,25 +90,31 @@ class DepthNoiseConfig:
             raise ValueError("depth noise needs 0 <= min_range_m < max_range_m")
 
 
+_NORMAL_LEVELS = 4096
+
+
 @lru_cache(maxsize=1)
 def _normal_table() -> np.ndarray:
-    """(65536,) float32 standard-normal quantiles at the centres of 2^16 equal-probability bins."""
-    return ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
+    """(4096,) float32 standard-normal quantiles at the centres of 2^12 equal-probability bins.
+
+    Small enough for the L1 cache: the kernel indexes it at random once per pixel.
+    """
+    return ndtri((np.arange(_NORMAL_LEVELS) + 0.5) / _NORMAL_LEVELS).astype(np.float32)
 
 
 _ANGLE_LEVELS = 8192
 
 
 @lru_cache(maxsize=8)
-def _tables(config: DepthNoiseConfig, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def _tables(config: DepthNoiseConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Lookup tables of a configuration.
 
     Returns:
         angle_term: (levels,) float32 ``c (theta / (pi/2 - theta))^2``, indexed by
             ``round(cos^2 theta (levels - 1))``.
         keep_graze: (levels,) float32 probability that a grazing pixel is kept, same index.
-        offsets: (65536,) int32 flat pixel offset ``du + dv * width`` of a 16-bit uniform, whose low
-            and high bytes index 256 equal-probability bins of N(0, lateral_std_px).
+        steps: (256,) int32 lateral offset of an 8-bit uniform: 256 equal-probability bins of
+            N(0, lateral_std_px), rounded to pixels.
         reach: the largest ``|du|`` (= largest ``|dv|``), pixels.
     """
     theta = np.arccos(np.sqrt(np.linspace(0.0, 1.0, _ANGLE_LEVELS)))
@@ -115,10 +122,8 @@ def _tables(config: DepthNoiseConfig, width: int) -> tuple[np.ndarray, np.ndarra
     capped = np.minimum(theta, end - 1e-3)
     angle_term = config.axial_angle_m * (capped / (np.pi / 2 - capped)) ** 2
     keep_graze = 1.0 - np.clip((theta - start) / (end - start), 0.0, 1.0)
-    steps = np.rint(config.lateral_std_px * _normal_table()[128::256]).astype(np.int32)
-    bits = np.arange(65536)
-    offsets = (steps[bits & 0xFF] + steps[bits >> 8] * width).astype(np.int32)
-    return angle_term.astype(np.float32), keep_graze.astype(np.float32), offsets, int(np.abs(steps).max())
+    steps = np.rint(config.lateral_std_px * ndtri((np.arange(256) + 0.5) / 256)).astype(np.int32)
+    return angle_term.astype(np.float32), keep_graze.astype(np.float32), steps, int(np.abs(steps).max())
 
 
 def apply_depth_noise(depth_m: np.ndarray, K: np.ndarray, rng: np.random.Generator,
@@ -135,14 +140,15 @@ def apply_depth_noise(depth_m: np.ndarray, K: np.ndarray, rng: np.random.Generat
     """
     z = np.ascontiguousarray(depth_m, dtype=np.float32)
     height, width = z.shape
-    angle_term, keep_graze, offsets, reach = _tables(config, width)
+    angle_term, keep_graze, steps, reach = _tables(config)
     fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
     du, dv = _ray_offsets(fx, fy, cx, cy, height, width)
-    # Three 16-bit uniforms per pixel (lateral offset, axial noise, dropout) from one raw draw.
-    bits = rng.bit_generator.random_raw(height * width).view(np.uint16).reshape(height, width, 4)
     out = np.empty_like(z)
     f32 = np.float32
-    _sensor_kernel(z, bits, out, du, dv, f32(fx), f32(fy), _normal_table(), angle_term, keep_graze, offsets,
+    # One 64-bit draw keys the frame; each pixel's three 16-bit uniforms (lateral offset, axial
+    # noise, dropout) are splitmix64 of (key, pixel index): no 2.4 MB array of random bits.
+    key = np.uint64(rng.integers(0, 2 ** 63, dtype=np.int64))
+    _sensor_kernel(z, key, out, du, dv, f32(fx), f32(fy), _normal_table(), angle_term, keep_graze, steps,
                    reach, f32(config.axial_base_m), f32(config.axial_quadratic_m),
                    f32(config.axial_reference_m), f32(fx * config.baseline_m * config.subpixel_steps),
                    f32(fx * fy * config.edge_jump_fraction ** 2), f32(65536.0 * (1.0 - config.edge_dropout)),
@@ -160,8 +166,17 @@ def _ray_offsets(fx: float, fy: float, cx: float, cy: float, height: int, width:
             np.stack([v, (v / fy) ** 2], axis=1).astype(np.float32))
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True)
-def _sensor_kernel(z, bits, out, du, dv, fx, fy, normal, angle_term, keep_graze, offsets, reach, a, b, z0,
+@numba.njit(cache=True, nogil=True)
+def _splitmix64(x):  # pragma: no cover - compiled
+    """Steele, Lea & Flood's 64-bit finaliser: a statistically strong hash of a counter."""
+    x = (x + np.uint64(0x9E3779B97F4A7C15))
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _sensor_kernel(z, key, out, du, dv, fx, fy, normal, angle_term, keep_graze, steps, reach, a, b, z0,
                    fbs, edge_c, keep_edge, min_range, max_range):  # pragma: no cover - compiled
     """Steps 1-5 of the module docstring for every pixel, in float32."""
     height, width = z.shape
@@ -183,18 +198,21 @@ def _sensor_kernel(z, bits, out, du, dv, fx, fy, normal, angle_term, keep_graze,
             level = min(max(int(cos2 * top + np.float32(0.5)), 0), top)
             # 2. lateral noise
             index = v * width + u
+            bits = _splitmix64(key + np.uint64(index) * np.uint64(0xD1B54A32D192ED03))
             if lateral_row and reach <= u < width - reach:
-                index += offsets[bits[v, u, 0]]
+                du_px = steps[bits & np.uint64(0xFF)]
+                index += du_px + steps[(bits >> np.uint64(8)) & np.uint64(0xFF)] * width
             seen = flat[index]
             safe = seen if seen > 0 else np.float32(1.0)
             # 3. axial noise, 4. disparity quantisation
             sigma = a + b * (safe - z0) ** 2 + angle_term[level] / np.sqrt(safe)
-            noisy = safe + sigma * normal[bits[v, u, 1]]
+            noisy = safe + sigma * normal[(bits >> np.uint64(16)) & np.uint64(0xFFF)]
             if noisy > 0:
                 noisy = fbs / max(np.float32(np.rint(fbs / noisy)), np.float32(1.0))
             # 5. dropouts: edge pixels' differences span the jump, so their angle means nothing
             threshold = keep_edge if gradient2 > edge_c * zc2 else keep_graze[level] * np.float32(65536.0)
-            kept = seen > 0 and bits[v, u, 2] < threshold and min_range <= noisy <= max_range
+            kept = (seen > 0 and ((bits >> np.uint64(32)) & np.uint64(0xFFFF)) < threshold
+                    and min_range <= noisy <= max_range)
             out[v, u] = noisy if kept else np.float32(0.0)
 
 

@@ -44,12 +44,12 @@ services:
   render-0:
     <<: *fsnet
     environment: *render-env
-    command: ["fsnet", "render", "--source", "render-0", "--seed", "1", "--fps", "10"]
+    command: ["fsnet", "render", "--source", "render-0", "--seed", "1", "--worker", "0", "--fps", "10"]
 
   render-1:
     <<: *fsnet
     environment: *render-env
-    command: ["fsnet", "render", "--source", "render-1", "--seed", "2", "--fps", "10"]
+    command: ["fsnet", "render", "--source", "render-1", "--seed", "1", "--worker", "1", "--fps", "10"]
 
   train:
     <<: *fsnet

@@ -77,8 +77,9 @@ def child_commands(plan: UpPlan, target_steps: int) -> dict[str, list[str]]:
     resolution = [*(["--width", str(plan.width)] if plan.width else []),
                   *(["--height", str(plan.height)] if plan.height else [])]
     for i in range(plan.workers):
-        commands[f"render-{i}"] = [*fsnet, "render", "--source", f"render-{i}", "--seed", str(plan.seed * 100 + i + 1),
-                                   "--fps", str(plan.fps), *resolution, *plan.zenoh_client()]
+        # One master seed, a distinct worker index each: distinct frame streams by construction.
+        commands[f"render-{i}"] = [*fsnet, "render", "--source", f"render-{i}", "--seed", str(plan.seed),
+                                   "--worker", str(i), "--fps", str(plan.fps), *resolution, *plan.zenoh_client()]
     train = [*fsnet, "train", "--preset", plan.preset, "--out", str(plan.run_dir), "--subscribe", FRAMES_ALL,
              "--steps", str(target_steps), "--checkpoint-every", str(plan.checkpoint_every), "--resume",
              "--seed", str(plan.seed), "--torch-threads", "1", *plan.zenoh_client()]

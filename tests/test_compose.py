@@ -72,9 +72,11 @@ def test_the_pipeline_has_its_parts():
     assert {"zenohd", "train", "infer"} <= services.keys()
     renders = [n for n in FSNET_SERVICES if services[n]["command"][1] == "render"]
     assert len(renders) >= 2
-    seeds = {services[n]["command"][services[n]["command"].index("--seed") + 1] for n in renders}
-    sources = {services[n]["command"][services[n]["command"].index("--source") + 1] for n in renders}
-    assert len(seeds) == len(renders) and len(sources) == len(renders)
+    # Distinct frame streams: the same master seed with distinct worker indices (or distinct seeds).
+    streams = {(parse_fsnet(services[n]["command"]).params["seed"], parse_fsnet(services[n]["command"]).params["worker"])
+               for n in renders}
+    sources = {parse_fsnet(services[n]["command"]).params["source"] for n in renders}
+    assert len(streams) == len(renders) and len(sources) == len(renders)
 
 
 def test_zenoh_endpoints_point_at_the_router_and_images_are_pinned():

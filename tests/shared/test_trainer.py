@@ -96,3 +96,23 @@ def test_loss_falls_on_a_small_fixed_set(tmp_path, frames):
     rows = MetricsLog(tmp_path).read()
     first, last = np.mean([r["loss"] for r in rows[:2]]), np.mean([r["loss"] for r in rows[-2:]])
     assert last < 0.5 * first, f"loss {first:.3f} -> {last:.3f}"
+
+
+def test_periodic_validation_writes_errors_per_category(tmp_path, frames):
+    from shared.data.samples import samples_from_frame
+    from shared.train.validation import VAL_CSV, Validator
+
+    config, source = small_run(frames, steps=4)
+    config = dataclasses.replace(config, val_every=2)
+    samples = [s for f in frames[:2] for s in samples_from_frame(f, config.sample, np.random.default_rng(1))]
+    trainer = Trainer(config, preset_config("cpu"), source, tmp_path, CPU, validator=Validator(samples),
+                      show_progress=False)
+    trainer.run()
+    lines = (tmp_path / VAL_CSV).read_text().splitlines()
+    header = lines[0].split(",")
+    assert [row.split(",")[0] for row in lines[1:]] == ["2", "4"]
+    assert {"rot_err_deg_mean", "trans_err_cm_mean", "size_err_cm_mean"} <= set(header)
+    categories = {s.category for s in samples}
+    assert all(f"rot_err_deg_{c}" in header for c in categories)
+    values = dict(zip(header, lines[-1].split(","), strict=True))
+    assert 0.0 <= float(values["rot_err_deg_mean"]) <= 180.0 and float(values["trans_err_cm_mean"]) >= 0.0

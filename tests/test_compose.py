@@ -73,9 +73,9 @@ def test_the_pipeline_has_its_parts():
     renders = [n for n in FSNET_SERVICES if services[n]["command"][1] == "render"]
     assert len(renders) >= 2
     # Distinct frame streams: the same master seed with distinct worker indices (or distinct seeds).
-    streams = {(parse_fsnet(services[n]["command"]).params["seed"], parse_fsnet(services[n]["command"]).params["worker"])
-               for n in renders}
-    sources = {parse_fsnet(services[n]["command"]).params["source"] for n in renders}
+    params = [parse_fsnet(services[n]["command"]).params for n in renders]
+    streams = {(p["seed"], p["worker"]) for p in params}
+    sources = {p["source"] for p in params}
     assert len(streams) == len(renders) and len(sources) == len(renders)
 
 

@@ -18,7 +18,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load as load_safetensors
 
 from shared.inference.model import ModelFactory, ModelIdentity, PoseModel
-from shared.train.checkpoint import CHECKPOINTS_DIR, LATEST, MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE
+from shared.train.checkpoint import CHECKPOINTS_DIR, MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE, latest_checkpoint
 
 
 class ModelLoadError(ValueError):
@@ -30,15 +30,8 @@ def _is_checkpoint(path: Path) -> bool:
 
 
 def newest_in_run(run_dir: Path) -> Path | None:
-    """The checkpoint ``LATEST`` points at, else the highest complete ``step-*`` directory."""
-    root = run_dir / CHECKPOINTS_DIR
-    pointer = root / LATEST
-    if pointer.is_file():
-        candidate = root / pointer.read_text().strip()
-        if _is_checkpoint(candidate):
-            return candidate
-    steps = sorted(p for p in root.glob("step-*") if _is_checkpoint(p))
-    return steps[-1] if steps else None
+    """The checkpoint ``LATEST`` points at, else the highest complete ``step-*`` directory (the trainer's rule)."""
+    return latest_checkpoint(run_dir)
 
 
 def resolve_checkpoint(path: Path) -> Path | None:

@@ -95,7 +95,9 @@ def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = No
         parts += ["![qualitative overlay: ground truth white, prediction blue, FVR green / red vectors]"
                   "(images/results_overlay.png)", ""]
     if training_notes is not None and training_notes.is_file():
-        parts += ["## How the model was trained", "", training_notes.read_text().strip(), ""]
+        # The notes live in models/default/; their image links are relative to that folder.
+        notes = training_notes.read_text().strip().replace("../../docs/images/", "images/")
+        parts += ["## How the model was trained", "", notes, ""]
     doc.write_text("\n".join(parts) + "\n")
     return doc
 

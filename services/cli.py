@@ -198,11 +198,16 @@ def bench_model(
     presets: Annotated[str, typer.Option(help="comma-separated presets")] = "cpu,paper",
     device: Annotated[str | None, typer.Option(help="cpu or cuda [default: cuda when available]")] = None,
     reference: Annotated[bool, typer.Option(help="also time the eager gcn3d-style reference")] = True,
+    torch_threads: Annotated[int, typer.Option(min=1, help="torch intra-op threads (1 is fastest on 2 cores)")] = 1,
     json_path: JsonOpt = None,
 ) -> None:
     """FS-Net inference latency (batch 1, 8) and training throughput (batch 32) vs an eager reference."""
+    import torch
+
     from shared.bench.model import run_model_bench
     from shared.bench.report import write_json
+
+    torch.set_num_threads(torch_threads)
 
     figures = run_model_bench(tuple(p.strip() for p in presets.split(",") if p.strip()), device=device,
                               reference=reference, progress=typer.echo)

@@ -26,8 +26,20 @@ def _benchmarks() -> dict[str, Callable[[], dict[str, Any]]]:
     from shared.bench.serve import run_serve_bench
     from shared.bench.transport import run_transport_bench
 
+    def model_bench() -> dict[str, Any]:
+        import torch
+
+        # One intra-op thread, as every fsnet service runs on a small CPU: torch's default of one
+        # thread per core is 3-5x slower here (docs/training.md, "CPU threads").
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return run_model_bench()
+        finally:
+            torch.set_num_threads(threads)
+
     serve_command = [sys.executable, "-m", "services", "serve", "--no-watch"]
-    return {"transport": run_transport_bench, "render": run_render_bench, "model": run_model_bench,
+    return {"transport": run_transport_bench, "render": run_render_bench, "model": model_bench,
             "serve": lambda: run_serve_bench(server_command=serve_command)}
 
 

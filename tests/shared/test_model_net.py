@@ -179,8 +179,18 @@ def test_loss_terms_and_weights(batch):
         model.loss(out, {k: v for k, v in batch.items() if k != "symmetric"})
 
 
+@pytest.fixture
+def one_thread():
+    # Batch 6 gains little from a second thread, and two threads on a 2-core machine shared with
+    # other work stall on the busy core (docs/model.md): one thread keeps this test ~10 s anywhere.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.mark.slow
-def test_overfits_a_tiny_fixed_set():
+def test_overfits_a_tiny_fixed_set(one_thread):
     """120 Adam steps on 6 fixed synthetic crops (one per category): the loss falls at least 10x."""
     torch.manual_seed(0)
     cfg = preset_config("cpu")

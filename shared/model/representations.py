@@ -30,6 +30,7 @@ from shared.model.rotation_ops import (
     matrix_to_axis_angle,
     matrix_to_euler_zyx,
     matrix_to_quaternion_xyzw,
+    matrix_to_rotation_6d,
     nearest_rotation,
     procrustes_rotation,
     quaternion_xyzw_to_matrix,
@@ -154,7 +155,7 @@ class Rotation6D(RotationRepresentation):
 
     def encode(self, rotation, category, symmetric):
         symmetric = self.sample_symmetric(category, symmetric)
-        target = torch.cat([rotation[..., :, 0], rotation[..., :, 1]], -1)
+        target = matrix_to_rotation_6d(rotation)
         mask = torch.cat([(~symmetric)[:, None].expand(-1, 3), torch.ones_like(target[:, 3:], dtype=torch.bool)], -1)
         return target, mask
 

@@ -18,6 +18,7 @@ from shared.model.rotation_ops import (
     matrix_to_axis_angle,
     matrix_to_euler_zyx,
     matrix_to_quaternion_xyzw,
+    matrix_to_rotation_6d,
     nearest_rotation,
     procrustes_rotation,
     quaternion_xyzw_to_matrix,
@@ -55,6 +56,7 @@ def test_conversions_match_numpy_reference():
     assert_close(axis_angle_to_matrix(aa), npr.axis_angle_to_matrix(aa.numpy()), atol=1e-12)
     assert_close(torch.rad2deg(matrix_to_euler_zyx(R)), npr.yaw_pitch_roll_deg(Rn), atol=1e-9)
     assert_close(euler_zyx_to_matrix(matrix_to_euler_zyx(R)), Rn, atol=1e-12)
+    assert_close(matrix_to_rotation_6d(R), npr.matrix_to_rotation_6d(Rn), atol=0)
     a, b = torch.randn(40, 3, dtype=torch.float64), torch.randn(40, 3, dtype=torch.float64)
     assert_close(rotation_aligning(a, b), npr.rotation_aligning(a.numpy(), b.numpy()), atol=1e-9)
 

@@ -199,3 +199,17 @@ def test_bfloat16_takes_the_torch_kernels():
     out = gcn_aggregate(dirs, nbr, support.bfloat16(), linear_out.bfloat16(), C, "native")
     assert out.dtype == torch.bfloat16
     assert_close(out.detach().double(), ref.detach(), atol=0.1)
+
+
+def test_kernel_loader_falls_back_without_a_compiler(monkeypatch, tmp_path):
+    import shared.model.native as native
+
+    monkeypatch.setattr(native, "_loaded", None)
+    monkeypatch.setattr(native, "_failed", None)
+    monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
+    monkeypatch.setenv("FSNET_KERNEL_CACHE", str(tmp_path / "cache"))
+    assert native.load_kernels() is None
+    assert "no-such-compiler" in native.unavailable_reason()
+    monkeypatch.setattr(native, "_failed", None)
+    monkeypatch.setattr(native, "SOURCE", tmp_path / "missing.cpp")
+    assert native.load_kernels() is None and "not installed" in native.unavailable_reason()

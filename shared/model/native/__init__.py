@@ -103,6 +103,8 @@ def load_kernels() -> ctypes.CDLL | None:
         compiler = _compiler()
         if compiler is None:
             _failed = "no C++ compiler (g++) found"
+        elif not SOURCE.is_file():
+            _failed = f"kernel source {SOURCE} is not installed (package data)"
         else:
             key = hashlib.sha256()
             for part in (SOURCE.read_bytes(), compiler.encode(), " ".join(_FLAGS).encode(), _cpu_flags().encode()):

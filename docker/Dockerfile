@@ -8,10 +8,11 @@ ARG PYTHON_VERSION=3.11.7
 FROM python:${PYTHON_VERSION}-slim-bookworm AS base
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYOPENGL_PLATFORM=egl
+# g++ builds the fused 3DGC CPU kernels on first use (shared/model/native), about a second.
 # EGL through libglvnd: Mesa on the CPU; on NVIDIA hosts the container toolkit injects the vendor
 # library when NVIDIA_DRIVER_CAPABILITIES includes "graphics", and the vendor file below selects it.
 RUN apt-get update \
- && apt-get install -y --no-install-recommends libegl1 libgl1 libgl1-mesa-dri libegl-mesa0 libgomp1 wget \
+ && apt-get install -y --no-install-recommends libegl1 libgl1 libgl1-mesa-dri libegl-mesa0 libgomp1 wget g++ \
  && rm -rf /var/lib/apt/lists/*
 COPY docker/10_nvidia.json /usr/share/glvnd/egl_vendor.d/10_nvidia.json
 

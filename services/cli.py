@@ -198,7 +198,7 @@ def bench_model(
     presets: Annotated[str, typer.Option(help="comma-separated presets")] = "cpu,paper",
     device: Annotated[str | None, typer.Option(help="cpu or cuda [default: cuda when available]")] = None,
     reference: Annotated[bool, typer.Option(help="also time the eager gcn3d-style reference")] = True,
-    torch_threads: Annotated[int, typer.Option(min=1, help="torch intra-op threads (1 is fastest on 2 cores)")] = 1,
+    torch_threads: Annotated[int, typer.Option(min=1, help="torch intra-op threads (1: steady on a shared CPU)")] = 1,
     json_path: JsonOpt = None,
 ) -> None:
     """FS-Net inference latency (batch 1, 8) and training throughput (batch 32) vs an eager reference."""

@@ -29,8 +29,8 @@ def _benchmarks() -> dict[str, Callable[[], dict[str, Any]]]:
     def model_bench() -> dict[str, Any]:
         import torch
 
-        # One intra-op thread, as every fsnet service runs on a small CPU: torch's default of one
-        # thread per core is 3-5x slower here (docs/training.md, "CPU threads").
+        # One intra-op thread, as fsnet up runs every service: on a 2-core machine shared with other
+        # work torch's one thread per core is several times slower (docs/model.md, docs/training.md).
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:

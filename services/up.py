@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from shared.messages.frame import Frame, decode_frame
+from shared.messages.frame import decode_frame
 from shared.messages.keys import FRAMES_ALL, MODELS_ALL, POSES_ALL
 from shared.messages.model import decode_model_announcement
 from shared.messages.pose import decode_pose_estimate
@@ -128,7 +128,7 @@ def run_up(plan: UpPlan, echo=print) -> int:
                 sup.start(name, argv)
         client = ZenohSettings(zenoh_mode="client", zenoh_connect=[plan.zenoh_endpoint])
         with open_session(client) as session, \
-                DecodingSubscriber(session, FRAMES_ALL, decode_frame, lambda f, s: status.on_frame(_meta(f))), \
+                DecodingSubscriber(session, FRAMES_ALL, decode_frame, lambda f, s: status.on_frame(f.meta)), \
                 DecodingSubscriber(session, POSES_ALL, decode_pose_estimate, lambda p, s: status.on_pose(p)), \
                 DecodingSubscriber(session, MODELS_ALL, decode_model_announcement, lambda m, s: status.on_model(m)):
             last_line = 0.0
@@ -157,10 +157,6 @@ def run_up(plan: UpPlan, echo=print) -> int:
     latest = latest_checkpoint(plan.run_dir)
     echo(f"fsnet up: last checkpoint {latest if latest else '-'}")
     return code
-
-
-def _meta(frame: Frame):
-    return frame.meta
 
 
 def _restart_failed(sup: Supervisor, commands: dict[str, list[str]], exited: dict[str, int], echo) -> bool:

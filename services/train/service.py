@@ -16,6 +16,7 @@ from shared.data.box_jitter import BoxJitterConfig
 from shared.data.replay import ReplayBuffer
 from shared.data.samples import SampleConfig, samples_from_frame
 from shared.messages.frame import Frame, decode_frame
+from shared.model.config import FSNetConfig
 from shared.model.presets import preset_config
 from shared.pipeline.signals import stop_event_on_signals
 from shared.train.config import TrainConfig
@@ -34,7 +35,7 @@ class TrainingInputError(RuntimeError):
     """No usable training data: an empty dataset, or no frames on the stream in time."""
 
 
-def build_configs(settings: TrainSettings) -> tuple[TrainConfig, object]:
+def build_configs(settings: TrainSettings) -> tuple[TrainConfig, FSNetConfig]:
     """The model config of the preset and the train config from the settings on top of the preset's defaults."""
     model_config = preset_config(settings.preset)
     defaults = preset_train_defaults(settings.preset)

@@ -9,7 +9,7 @@ STAMP_RUN := $(VENV)/.installed-run
 STAMP_DEV := $(VENV)/.installed-dev
 RUN_ARGS ?=
 
-.PHONY: run test install install-dev system-deps lint bench results clean
+.PHONY: run test install install-dev system-deps lint bench results studies clean
 
 run: install system-deps
 	$(VENV)/bin/fsnet up $(RUN_ARGS)
@@ -62,7 +62,24 @@ results: install system-deps
 	$(FSNET) eval --checkpoint default --data data/test --boxes jitter --out out/results/jitter
 	$(FSNET) eval --checkpoint default --data data/test-clean --out out/results/clean
 	$(FSNET) eval --checkpoint default --data data/test-far --out out/results/far
-	$(PY) -m shared.evaluation.results_doc out/results docs/results.md models/default/TRAINING.md
+	$(PY) -m shared.evaluation.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies
+
+# The paper's studies under the `small` budget (hours on a 2-core CPU; each command resumes where it
+# stopped), published to docs/studies/ and into docs/results.md (docs/experiments.md).
+TRAIN_RECIPE := --split train --scenes 600 --frames-per-scene 5 --seed 1
+VAL_RECIPE := --split test --scenes 30 --frames-per-scene 2 --seed 2000
+studies: install system-deps
+	$(FSNET) dataset --out data/train $(TRAIN_RECIPE)
+	$(FSNET) dataset --out data/val $(VAL_RECIPE)
+	$(FSNET) dataset --out data/test $(TEST_RECIPE)
+	$(FSNET) experiment ablation --budget small
+	$(FSNET) experiment fvr-search --budget small
+	$(FSNET) experiment rotations --budget small --tuned runs/experiments/fvr-search-small
+	$(FSNET) experiment data-size --budget small
+	$(PY) -m shared.experiments.publish runs/experiments small docs/studies
+	@if [ -f out/results/gt/metrics.json ]; then \
+	  $(PY) -m shared.evaluation.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies; \
+	else echo "run make results to rebuild docs/results.md with the studies"; fi
 
 bench: install system-deps
 	$(VENV)/bin/fsnet bench all

@@ -1,17 +1,21 @@
 """docs/results.md from the reports of ``make results`` (one ``fsnet eval`` output folder per setting).
 
-    python -m shared.evaluation.results_doc OUT_DIR DOC_PATH
+    python -m shared.evaluation.results_doc OUT_DIR DOC_PATH [TRAINING_NOTES [STUDIES_DIR]]
 
 ``OUT_DIR`` holds ``gt/``, ``jitter/``, ``clean/`` and ``far/`` (each with metrics.json, metrics.md,
-run.json and the curve PNGs); the curves of ``gt`` are copied next to the document.
+run.json and the curve PNGs); the curves of ``gt`` are copied next to the document. ``STUDIES_DIR``
+(docs/studies, filled by :mod:`shared.experiments.publish`) adds the section of the paper's studies.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
+
+from shared.experiments.publish import studies_section
 
 #: (folder, what the setting is) in the order of the robustness table.
 SETTINGS = (
@@ -55,7 +59,8 @@ def targets_table(summary: dict) -> list[str]:
     return lines
 
 
-def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = None) -> Path:
+def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = None,
+                      studies: Path | None = None) -> Path:
     main = _load(out_dir / "gt")
     if main is None:
         raise FileNotFoundError(f"{out_dir / 'gt' / 'metrics.json'} is missing: run make results first")
@@ -98,10 +103,13 @@ def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = No
         # The notes live in models/default/; their image links are relative to that folder.
         notes = training_notes.read_text().strip().replace("../../docs/images/", "images/")
         parts += ["## How the model was trained", "", notes, ""]
+    if studies is not None:
+        parts += studies_section(studies, Path(os.path.relpath(studies, doc.parent)).as_posix())
     doc.write_text("\n".join(parts) + "\n")
     return doc
 
 
 if __name__ == "__main__":
     notes = Path(sys.argv[3]) if len(sys.argv) > 3 else None
-    print(write_results_doc(Path(sys.argv[1]), Path(sys.argv[2]), notes))  # noqa: T201
+    studies_dir = Path(sys.argv[4]) if len(sys.argv) > 4 else None
+    print(write_results_doc(Path(sys.argv[1]), Path(sys.argv[2]), notes, studies_dir))  # noqa: T201

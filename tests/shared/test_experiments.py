@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from shared.experiments import ablation, data_size, fvr_search, rotations
+from shared.experiments import ablation, data_size, fvr_search, publish, rotations
 from shared.experiments.config import DataPaths, ExperimentSettings, RunSpec
 from shared.experiments.data import load_training_frames, scene_subset
 from shared.experiments.figures import compact_figures, mean_std
@@ -294,7 +294,7 @@ def test_fvr_search_selects_stage_by_stage_and_writes_its_selection(bop, tmp_pat
 def test_fsnet_experiment_data_size_from_the_command_line(bop, tmp_path):
     from services.cli import app
 
-    budget_out = tmp_path / "cli"
+    budget_out = tmp_path / "data-size-smoke"
     result = CliRunner().invoke(app, ["experiment", "data-size", "--budget", "smoke", "--train", str(bop),
                                       "--test", str(bop), "--out", str(budget_out)])
     assert result.exit_code == 0, result.output
@@ -305,3 +305,17 @@ def test_fsnet_experiment_data_size_from_the_command_line(bop, tmp_path):
     other = CliRunner().invoke(app, ["experiment", "data-size", "--budget", "smoke", "--train", str(bop),
                                      "--test", str(bop), "--out", str(budget_out), "--boxes", "jitter"])
     assert other.exit_code == 3 and "boxes differ" in other.output
+
+    # Published into the docs: the report, plot and numbers copied; the results page gets the tables.
+    docs = tmp_path / "docs" / "studies"
+    assert publish.publish_studies(tmp_path, "small", docs) == []
+    assert publish.studies_section(docs, "studies") == []
+    assert publish.publish_studies(tmp_path, "smoke", docs) == ["data-size"]
+    assert {p.name for p in docs.iterdir()} == {"data-size.md", "data-size.png", "data-size.json"}
+    (docs / "README.md").write_text("# Reading\n\nDEF helps, see [the plot](data-size.png).\n\n## Caveats\n")
+    section = "\n".join(publish.studies_section(docs, "studies"))
+    assert section.startswith("## The paper's studies\n\nDEF helps, see [the plot](studies/data-size.png)")
+    assert "\n### Caveats\n" in section and "\n### Training-set size" in section
+    assert "\n#### Generalization" in section and "| 100% | 2 |" in section
+    assert "](studies/data-size.png)" in section and "(studies/data-size.md)" in section
+    assert "| run | seed | steps |" not in section and "| run | seed | steps |" in (docs / "data-size.md").read_text()

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 import threading
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from shared.evaluation.results_doc import write_results_doc
 from shared.experiments import ablation, data_size, fvr_search, publish, rotations
 from shared.experiments.config import DataPaths, ExperimentSettings, RunSpec
 from shared.experiments.data import load_training_frames, scene_subset
@@ -319,3 +321,10 @@ def test_fsnet_experiment_data_size_from_the_command_line(bop, tmp_path):
     assert "\n#### Generalization" in section and "| 100% | 2 |" in section
     assert "](studies/data-size.png)" in section and "(studies/data-size.md)" in section
     assert "| run | seed | steps |" not in section and "| run | seed | steps |" in (docs / "data-size.md").read_text()
+    # The results page: the default model's evaluation (here a smoke run's), then the studies.
+    evals = tmp_path / "out"
+    shutil.copytree(next((budget_out / "runs").iterdir()) / "eval-test", evals / "gt")
+    page = write_results_doc(evals, tmp_path / "docs" / "results.md", None, docs).read_text()
+    assert page.index("## Targets") < page.index("## The paper's studies") < page.index("#### Generalization")
+    assert "](studies/data-size.png)" in page
+    assert (tmp_path / "docs" / "images" / "results_accuracy_curves.png").is_file()

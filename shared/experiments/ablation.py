@@ -155,7 +155,8 @@ def plot(results: dict[str, RunResult]):
             means.append(math.nan if m is None else 100 * m)
             errs.append(0.0 if s is None else 100 * s)
         xs = [i + (j - (len(PLOTTED) - 1) / 2) * width for i in range(len(rows))]
-        ax.bar(xs, means, width, yerr=errs, capsize=3, label=names[key], color=f"C{j}")
+        # Error bars only where seeds give a spread: a single seed's zero-height bar would read as certainty.
+        ax.bar(xs, means, width, yerr=errs if any(errs) else None, capsize=3, label=names[key], color=f"C{j}")
     ax.set_xticks(range(len(rows)))
     ax.set_xticklabels([r.label for r in rows], rotation=25, ha="right", fontsize=8)
     ax.set_ylabel("accuracy (%), mean over categories")

@@ -145,27 +145,34 @@ def render_table(results: dict[str, RunResult], rows: list[RotationRow]) -> str:
     return markdown_table(headers, lines)
 
 
+#: The differences the paper's claims rest on: (key in results.json, what is compared, row a, row b).
+COMPARISONS = (("decoupled", "FVR − R6D, decoupled", "fvr-dec", "r6d-dec"),
+               ("w/o decoupled", "FVR − R6D, w/o decoupled", "fvr-joint", "r6d-joint"),
+               ("fvr decoupled - joint", "FVR decoupled − FVR w/o decoupled", "fvr-dec", "fvr-joint"),
+               ("r6d decoupled - joint", "R6D decoupled − R6D w/o decoupled", "r6d-dec", "r6d-joint"))
+
+
 def render_comparisons(results: dict[str, RunResult]) -> tuple[str, dict]:
     grouped = _by_row(results)
     lines, out = [], {}
-    for block, fvr, r6d in (("decoupled", "fvr-dec", "r6d-dec"), ("w/o decoupled", "fvr-joint", "r6d-joint")):
-        if fvr not in grouped or r6d not in grouped:
+    for key, what, a, b in COMPARISONS:
+        if a not in grouped or b not in grouped:
             continue
-        c = comparison(grouped[fvr], grouped[r6d])
-        out[block] = c
+        c = comparison(grouped[a], grouped[b])
+        out[key] = c
         if c["difference_deg"] is None:
             continue
         verdict = ("-" if c["ratio"] is None else
-                   "FVR lower, beyond 2 standard errors" if c["ratio"] < -2 else
-                   "R6D lower, beyond 2 standard errors" if c["ratio"] > 2 else "within 2 standard errors (noise)")
-        lines.append([block, f"{c['difference_deg']:+.2f}",
+                   "first lower, beyond 2 standard errors" if c["ratio"] < -2 else
+                   "second lower, beyond 2 standard errors" if c["ratio"] > 2 else "within 2 standard errors (noise)")
+        lines.append([what, f"{c['difference_deg']:+.2f}",
                       "-" if c["standard_error_deg"] is None else f"{c['standard_error_deg']:.2f}",
                       "-" if c["ratio"] is None else f"{c['ratio']:+.2f}", f"{c['n_a']} / {c['n_b']}", verdict])
     if not lines:
         return "", out
-    text = ("Average rotation error of FVR minus R6D (degrees; negative: FVR better), over seeds; standard error "
-            "`sqrt(s_FVR²/n + s_R6D²/n)`:\n\n" + markdown_table(
-                ["setting", "FVR − R6D (°)", "std. error (°)", "ratio", "seeds", "verdict"], lines))
+    text = ("Differences of the category-averaged rotation error (degrees; negative: the first is better), means "
+            "over seeds, standard error `sqrt(s_a²/n_a + s_b²/n_b)`:\n\n" + markdown_table(
+                ["comparison", "difference (°)", "std. error (°)", "ratio", "seeds", "verdict"], lines))
     return text, out
 
 

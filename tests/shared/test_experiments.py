@@ -188,6 +188,12 @@ def test_fvr_minus_r6d_comes_with_its_standard_error():
     assert c["standard_error_deg"] == pytest.approx(np.sqrt(2 / 3))
     assert c["ratio"] == pytest.approx(-4.0 / np.sqrt(2 / 3))
     assert mean_std([1.0, None, 3.0]) == (2.0, pytest.approx(np.sqrt(2)), 2)
+    # The report states FVR − R6D and decoupled − joint for every pair of rows it has, with a verdict.
+    joint = [_fake(f"j{i}", None, v, row="fvr-joint") for i, v in enumerate((10.5, 11.0, 11.5))]
+    text, saved = rotations.render_comparisons({r.name: r for r in (*fvr, *r6d, *joint)})
+    assert set(saved) == {"decoupled", "fvr decoupled - joint"}
+    assert "| FVR − R6D, decoupled | -4.00 | 0.82 | -4.90 | 3 / 3 | first lower, beyond 2 standard errors |" in text
+    assert "| FVR decoupled − FVR w/o decoupled | +0.00 |" in text and "within 2 standard errors (noise)" in text
 
 
 # --- running: end to end, resume, refusal, devices -----------------------------------------

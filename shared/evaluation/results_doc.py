@@ -74,12 +74,18 @@ def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = No
     if overlay:
         shutil.copyfile(overlay[0], images / "results_overlay.png")
     table = (out_dir / "gt" / "metrics.md").read_text().split("\n", 1)[1]
+    studies_lines = ([] if studies is None else
+                     studies_section(studies, Path(os.path.relpath(studies, doc.parent)).as_posix()))
     parts = [
-        "# Results of the default model",
+        "# Results",
+        "",
+        "The shipped default model on the fixed test split and its robustness variants"
+        + (", then the paper's studies re-run with this project's code and data." if studies_lines else "."),
         "",
         f"Model `{run['model_version']}` (`{run['checkpoint']}`, weights SHA-256 `{run['sha256'][:16]}…`) on the fixed "
-        f"test split `{run['data']}` ({run['frames']} frames, unseen instances, sensor noise on). Regenerate "
-        "everything on this page with `make results` (the dataset recipes and commands are in the Makefile); "
+        f"test split `{run['data']}` ({run['frames']} frames, unseen instances, sensor noise on). `make results` "
+        "regenerates this page (the dataset recipes and commands are in the Makefile; `make studies` re-runs the "
+        "studies first); "
         "`fsnet eval --checkpoint default --data data/test` reproduces the main table.",
         "",
         "## Targets",
@@ -103,8 +109,7 @@ def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = No
         # The notes live in models/default/; their image links are relative to that folder.
         notes = training_notes.read_text().strip().replace("../../docs/images/", "images/")
         parts += ["## How the model was trained", "", notes, ""]
-    if studies is not None:
-        parts += studies_section(studies, Path(os.path.relpath(studies, doc.parent)).as_posix())
+    parts += studies_lines
     doc.write_text("\n".join(parts) + "\n")
     return doc
 

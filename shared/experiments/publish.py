@@ -49,8 +49,9 @@ def _demote(markdown: str, levels: int) -> str:
 def studies_section(studies: Path, link_prefix: str) -> list[str]:
     """Lines of the results page for the published studies in ``studies`` (nothing when none are).
 
-    Every study's report goes in without its per-run table (kept in ``<experiment>.md``), its headings
-    two levels down, its plot linked through ``link_prefix`` (the studies folder seen from the page).
+    First the conclusions (``README.md``), then every study's report without its per-run table (kept in
+    ``<experiment>.md``); both with their headings two levels down and their relative links made to go
+    through ``link_prefix`` (the studies folder seen from the page).
     """
     studies = Path(studies)
     reports = [(name, studies / f"{name}.md") for name in EXPERIMENTS if (studies / f"{name}.md").is_file()]
@@ -61,7 +62,7 @@ def studies_section(studies: Path, link_prefix: str) -> list[str]:
     if conclusions.is_file():
         text = conclusions.read_text().strip()
         text = re.sub(r"\]\((?!https?:|/|#)([^)]+)\)", lambda m: f"]({link_prefix}/{m.group(1)})", text)
-        lines += [_demote(text.split("\n", 1)[1].strip() if text.startswith("# ") else text, 1), ""]
+        lines += [_demote(text, 2), ""]
     for name, path in reports:
         body = path.read_text().split(_RUNS_HEADING, 1)[0].rstrip()
         body = body.replace(f"]({name}.png)", f"]({link_prefix}/{name}.png)")

@@ -322,8 +322,9 @@ def test_fsnet_experiment_data_size_from_the_command_line(bop, tmp_path):
     assert {p.name for p in docs.iterdir()} == {"data-size.md", "data-size.png", "data-size.json"}
     (docs / "README.md").write_text("# Reading\n\nDEF helps, see [the plot](data-size.png).\n\n## Caveats\n")
     section = "\n".join(publish.studies_section(docs, "studies"))
-    assert section.startswith("## The paper's studies\n\nDEF helps, see [the plot](studies/data-size.png)")
-    assert "\n### Caveats\n" in section and "\n### Training-set size" in section
+    expected = "## The paper's studies\n\n### Reading\n\nDEF helps, see [the plot](studies/data-size.png)"
+    assert section.startswith(expected), section[:200]
+    assert "\n#### Caveats\n" in section and "\n### Training-set size" in section
     assert "\n#### Generalization" in section and "| 100% | 2 |" in section
     assert "](studies/data-size.png)" in section and "(studies/data-size.md)" in section
     assert "| run | seed | steps |" not in section and "| run | seed | steps |" in (docs / "data-size.md").read_text()

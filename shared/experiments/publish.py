@@ -12,12 +12,11 @@ reading of the results (``DOCS_STUDIES_DIR/README.md``) followed by every study'
 from __future__ import annotations
 
 import re
-import shutil
 import sys
 from pathlib import Path
 
 from shared.experiments import EXPERIMENTS
-from shared.experiments.report import RESULTS_JSON, RESULTS_MD
+from shared.experiments.report import RESULTS_JSON, RESULTS_MD, write_atomic
 
 #: The hand-written conclusions; GitHub shows it when the folder is opened.
 CONCLUSIONS_MD = "README.md"
@@ -35,9 +34,7 @@ def publish_studies(runs_dir: Path, budget: str, dest: Path) -> list[str]:
         if not all(path.is_file() for path in files):
             continue
         for src, dst in files.items():
-            tmp = dst.with_name(f".{dst.name}.tmp")
-            shutil.copyfile(src, tmp)
-            tmp.replace(dst)
+            write_atomic(dst, src.read_bytes())
         published.append(name)
     return published
 

@@ -43,6 +43,11 @@ def _demote(markdown: str, levels: int) -> str:
     return re.sub(r"^(#+) ", lambda m: "#" * (len(m.group(1)) + levels) + " ", markdown, flags=re.MULTILINE)
 
 
+def _relink(markdown: str, prefix: str) -> str:
+    """Relative link targets made to go through ``prefix`` (URLs, absolute paths and anchors kept)."""
+    return re.sub(r"\]\((?!https?:|/|#)([^)]+)\)", lambda m: f"]({prefix}/{m.group(1)})", markdown)
+
+
 def studies_section(studies: Path, link_prefix: str) -> list[str]:
     """Lines of the results page for the published studies in ``studies`` (nothing when none are).
 
@@ -57,12 +62,9 @@ def studies_section(studies: Path, link_prefix: str) -> list[str]:
     lines = ["## The paper's studies", ""]
     conclusions = studies / CONCLUSIONS_MD
     if conclusions.is_file():
-        text = conclusions.read_text().strip()
-        text = re.sub(r"\]\((?!https?:|/|#)([^)]+)\)", lambda m: f"]({link_prefix}/{m.group(1)})", text)
-        lines += [_demote(text, 2), ""]
+        lines += [_demote(_relink(conclusions.read_text().strip(), link_prefix), 2), ""]
     for name, path in reports:
-        body = path.read_text().split(_RUNS_HEADING, 1)[0].rstrip()
-        body = body.replace(f"]({name}.png)", f"]({link_prefix}/{name}.png)")
+        body = _relink(path.read_text().split(_RUNS_HEADING, 1)[0].rstrip(), link_prefix)
         lines += [_demote(body, 2), "", f"Every run of this study, with its wall time: [{link_prefix}/{name}.md]"
                   f"({link_prefix}/{name}.md).", ""]
     return lines

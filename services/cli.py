@@ -193,6 +193,16 @@ def router(
         raise fail(str(e)) from None
 
 
+@app.command()
+def keygen() -> None:
+    """Print a new model signing key pair as env-file lines: the trainer's private key, the servers' public key."""
+    from shared.security import generate_keypair
+
+    signing, verify = generate_keypair()
+    typer.echo(f"FSNET_MODEL_SIGNING_KEY={signing.to_base64()}")
+    typer.echo(f"FSNET_MODEL_VERIFY_KEY={verify.to_base64()}")
+
+
 @bench_app.command("model")
 def bench_model(
     presets: Annotated[str, typer.Option(help="comma-separated presets")] = "cpu,paper",

@@ -24,6 +24,7 @@ from shared.messages.pose import decode_pose_estimate
 from shared.pipeline.signals import stop_event_on_signals
 from shared.pipeline.status import PipelineStatus
 from shared.pipeline.supervisor import Supervisor
+from shared.security import generate_keypair
 from shared.train.checkpoint import TRAIN_STATE, latest_checkpoint
 from shared.transport.session import open_session
 from shared.transport.settings import ZenohSettings
@@ -82,7 +83,7 @@ def child_commands(plan: UpPlan, target_steps: int) -> dict[str, list[str]]:
                                    "--worker", str(i), "--fps", str(plan.fps), *resolution, *plan.zenoh_client()]
     train = [*fsnet, "train", "--preset", plan.preset, "--out", str(plan.run_dir), "--subscribe", FRAMES_ALL,
              "--steps", str(target_steps), "--checkpoint-every", str(plan.checkpoint_every), "--resume",
-             "--seed", str(plan.seed), "--torch-threads", "1", *plan.zenoh_client()]
+             "--seed", str(plan.seed), "--torch-threads", "1", "--announce-grace-s", "2", *plan.zenoh_client()]
     if plan.batch_size:
         train += ["--batch-size", str(plan.batch_size)]
     if not plan.from_scratch and (DEFAULT_MODEL_DIR / "model.safetensors").is_file():
@@ -118,6 +119,10 @@ def run_up(plan: UpPlan, echo=print) -> int:
     echo(f"  pose stream    fsnet watch --zenoh-mode client --zenoh-connect {plan.zenoh_endpoint}")
     echo(f"  run folder     {plan.run_dir}  (logs in {logs})")
     code = 0
+    # A signing key pair for this run only: the trainer signs its announcements, the server verifies them.
+    signing, verify = generate_keypair()
+    keys = {"train": {"FSNET_MODEL_SIGNING_KEY": signing.to_base64()},
+            "serve": {"FSNET_MODEL_VERIFY_KEY": verify.to_base64()}}
     with Supervisor(log_dir=logs) as sup:
         sup.start("router", commands["router"])
         if not wait_for_port(plan.zenoh_endpoint, 20):
@@ -125,7 +130,7 @@ def run_up(plan: UpPlan, echo=print) -> int:
             return 2
         for name, argv in commands.items():
             if name != "router":
-                sup.start(name, argv)
+                sup.start(name, argv, keys.get(name))
         client = ZenohSettings(zenoh_mode="client", zenoh_connect=[plan.zenoh_endpoint])
         with open_session(client) as session, \
                 DecodingSubscriber(session, FRAMES_ALL, decode_frame, lambda f, s: status.on_frame(f.meta)), \
@@ -144,7 +149,7 @@ def run_up(plan: UpPlan, echo=print) -> int:
                     echo(f"error: the zenoh router exited ({exited['router']}); see {logs / 'router.log'}")
                     code = 1
                     break
-                if not _restart_failed(sup, commands, exited, echo):
+                if not _restart_failed(sup, commands, keys, exited, echo):
                     code = 1
                     break
                 now = time.monotonic()
@@ -159,7 +164,8 @@ def run_up(plan: UpPlan, echo=print) -> int:
     return code
 
 
-def _restart_failed(sup: Supervisor, commands: dict[str, list[str]], exited: dict[str, int], echo) -> bool:
+def _restart_failed(sup: Supervisor, commands: dict[str, list[str]], keys: dict[str, dict[str, str]],
+                    exited: dict[str, int], echo) -> bool:
     """Restart children that died (a trainer resumes from its last checkpoint); False once one gives up."""
     for name, code in exited.items():
         child = sup.children[name]
@@ -167,5 +173,5 @@ def _restart_failed(sup: Supervisor, commands: dict[str, list[str]], exited: dic
             echo(f"error: {name} exited ({code}) {MAX_RESTARTS + 1} times; see {child.log_path}")
             return False
         echo(f"fsnet up: {name} exited ({code}); restarting it")
-        sup.start(name, commands[name])
+        sup.start(name, commands[name], keys.get(name))
     return True

@@ -40,6 +40,12 @@ def serve(
     watch: Annotated[bool | None, typer.Option("--watch/--no-watch", show_default=False,
                                                help="reload when the checkpoint changes [FSNET_WATCH; on]")] = None,
     torch_threads: Annotated[int | None, _opt("torch intra-op threads [FSNET_TORCH_THREADS; cores - 1]")] = None,
+    model_verify_key: Annotated[str | None, _opt("base64 Ed25519 public key announcements must be signed with "
+                                                 "(fsnet keygen) [FSNET_MODEL_VERIFY_KEY]")] = None,
+    allow_unsigned_models: Annotated[bool | None, typer.Option(
+        "--allow-unsigned-models", show_default=False,
+        help="DEVELOPMENT ONLY: load unsigned model announcements [FSNET_ALLOW_UNSIGNED_MODELS]")] = None,
+    max_objects: Annotated[int | None, _opt("most objects per request or frame [FSNET_MAX_OBJECTS; 64]")] = None,
 ) -> None:
     """Serve POST /estimate over HTTP and stream poses over zenoh. FSNET_API_KEY requires a bearer key."""
     import uvicorn
@@ -51,7 +57,8 @@ def serve(
     settings = settings_or_exit(
         InferSettings, checkpoint=checkpoint, host=host, port=port, subscribe=subscribe, max_batch=max_batch,
         max_wait_ms=max_wait_ms, max_queue=max_queue, deadline_ms=deadline_ms, max_body_mb=max_body_mb,
-        model_name=model_name, watch=watch, torch_threads=torch_threads,
+        model_name=model_name, watch=watch, torch_threads=torch_threads, model_verify_key=model_verify_key,
+        allow_unsigned_models=allow_unsigned_models, max_objects=max_objects,
         **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
     service = InferenceService(settings)
     try:

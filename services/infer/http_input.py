@@ -23,12 +23,16 @@ _PARTS = frozenset({"meta", "depth", "rgb"})
 _META_LIMIT = 1024 * 1024
 
 
+def _max_objects(request: Request) -> int:
+    return request.app.state.service.settings.max_objects
+
+
 async def read_estimate_input(request: Request) -> DecodedFrame:
     """Parse and decode the request body off the event loop; errors are problems (400/413/415/422)."""
     media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if media_type == JSON:
         body = await request.body()
-        return await asyncio.to_thread(lambda: decode_request(parse_estimate_request(body)))
+        return await asyncio.to_thread(lambda: decode_request(parse_estimate_request(body, _max_objects(request))))
     if media_type == MULTIPART:
         return await _read_multipart(request)
     raise UnsupportedMediaType(f"content type {media_type or '(none)'!r} is not {JSON!r} or {MULTIPART!r}")
@@ -56,4 +60,5 @@ async def _read_multipart(request: Request) -> DecodedFrame:
         if not isinstance(depth_part, UploadFile) or not isinstance(rgb_part, UploadFile | None):
             raise InvalidInput("depth (and rgb, if given) must be file parts with the raw image bytes")
         depth, rgb = await _part_bytes(depth_part), await _part_bytes(rgb_part)
-    return await asyncio.to_thread(lambda: decode_multipart(parse_estimate_meta(meta), depth, rgb))
+    max_objects = _max_objects(request)
+    return await asyncio.to_thread(lambda: decode_multipart(parse_estimate_meta(meta, max_objects), depth, rgb))

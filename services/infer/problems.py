@@ -9,13 +9,9 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from shared.inference import PROBLEM_JSON, InferenceError, InvalidInput, NotReady
+from shared.inference import PROBLEM_JSON, InferenceError, InvalidInput, NotReady, Unauthorized
 
 log = logging.getLogger(__name__)
-
-
-class Unauthorized(InferenceError):
-    status, slug, title = 401, "unauthorized", "Missing or wrong API key"
 
 
 def problem_response(error: InferenceError, request: Request) -> JSONResponse:

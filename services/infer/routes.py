@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import secrets
 import time
 from typing import Annotated
 
@@ -11,11 +10,12 @@ from fastapi.responses import JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from services.infer.http_input import JSON, MULTIPART, read_estimate_input
-from services.infer.problems import Unauthorized, problem_responses
+from services.infer.problems import problem_responses
 from services.infer.schemas import LiveResponse, LoadStatus, ModelMetadata, ReadyResponse, TensorSpec
 from services.infer.service import InferenceService
-from shared.inference import NotReady
+from shared.inference import NotReady, Unauthorized
 from shared.messages import PoseEstimate
+from shared.security.api_key import api_key_matches
 
 
 def get_service(request: Request) -> InferenceService:
@@ -27,11 +27,8 @@ BearerDep = Annotated[HTTPAuthorizationCredentials | None, Depends(HTTPBearer(au
 
 
 def require_api_key(service: ServiceDep, credentials: BearerDep) -> None:
-    key = service.settings.api_key
-    if key is None:
-        return
-    given = credentials.credentials.encode() if credentials is not None else b""
-    if not secrets.compare_digest(given, key.get_secret_value().encode()):
+    token = credentials.credentials.encode() if credentials is not None else None
+    if not api_key_matches(service.settings.api_key, token):
         raise Unauthorized("POST /estimate needs 'Authorization: Bearer <FSNET_API_KEY>'")
 
 

@@ -60,12 +60,13 @@ class InferenceService:
         self.publisher = PosePublisher(self.session, self.metrics)
         self.estimator = Estimator(self.registry, self.batcher, self._crop, self.metrics, s.deadline_ms / 1e3,
                                    publish=self.publisher.publish, seed=s.seed)
-        self.queryable = EstimateQueryable(self.session, self.estimator)
-        self.reloader = AnnouncementReloader(self.session, s.announcements_key, self.registry, self._factory)
+        self.queryable = EstimateQueryable(self.session, self.estimator, self.metrics, s.api_key, s.max_objects)
+        self.reloader = AnnouncementReloader(self.session, s.announcements_key, self.registry, self._factory,
+                                             self.metrics, s.verify_key, s.allow_unsigned_models)
         self.watcher = CheckpointWatcher(self.checkpoint_path, self.registry, self._factory, s.watch_interval_s,
                                          watch=s.watch)
         self.stream = FrameStream(self.session, s.subscribe, self.estimator, self.metrics,
-                                  s.stream_buffer) if s.subscribe else None
+                                  s.stream_buffer, s.max_objects) if s.subscribe else None
         subscribers = [self.reloader.subscriber] + ([self.stream.subscriber] if self.stream else [])
         self.metrics.watch_rejected(lambda: sum(sub.stats.rejected_total for sub in subscribers))
         # Closed in reverse: inputs first, then the worker (drained), the publisher, the registry.

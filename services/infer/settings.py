@@ -6,7 +6,9 @@ from pathlib import Path
 
 from pydantic import Field, SecretStr, field_validator
 
+from shared.messages.common import MAX_OBJECTS
 from shared.messages.keys import MODELS_ALL, check_key_chunk, models_key
+from shared.security import VerifyKey
 from shared.transport import ZenohSettings
 
 
@@ -20,6 +22,13 @@ class InferSettings(ZenohSettings):
     port: int = Field(default=8000, ge=1, le=65535)
     api_key: SecretStr | None = Field(default=None, description="if set, POST /estimate needs 'Authorization: "
                                       "Bearer <key>' (environment only: a flag would show in ps)")
+    model_verify_key: str | None = Field(default=None, description=(
+        "base64 Ed25519 public key that model announcements must be signed with (fsnet keygen); unset: every "
+        "announcement is refused (checkpoint files are still watched)"))
+    allow_unsigned_models: bool = Field(default=False, description=(
+        "DEVELOPMENT ONLY: load unsigned model announcements; anyone who reaches zenoh can then replace the model"))
+    max_objects: int = Field(default=64, ge=1, le=MAX_OBJECTS, description=(
+        "most objects per request, query or streamed frame (422 above; a frame above is refused and counted)"))
     max_batch: int = Field(default=32, ge=1, le=1024, description="most objects per network batch")
     max_wait_ms: float = Field(default=2.0, ge=0, le=1000, description="longest a batch waits to fill up")
     max_queue: int = Field(default=64, ge=1, le=100_000, description="requests waiting before 503")
@@ -41,6 +50,17 @@ class InferSettings(ZenohSettings):
         if value is not None and not value.exists():
             raise ValueError(f"checkpoint {str(value)!r} does not exist")
         return value
+
+    @field_validator("model_verify_key")
+    @classmethod
+    def _verify_key(cls, value: str | None) -> str | None:
+        if value is not None:
+            VerifyKey.from_base64(value)
+        return value
+
+    @property
+    def verify_key(self) -> VerifyKey | None:
+        return VerifyKey.from_base64(self.model_verify_key) if self.model_verify_key else None
 
     @field_validator("model_name")
     @classmethod

@@ -33,6 +33,8 @@ def train(
     stream_timeout_s: Annotated[float | None, typer.Option(help="wait for the first frames [default: 60]")] = None,
     model_name: Annotated[str | None, typer.Option(help="announced on fsnet/models/<name> [default: fsnet]")] = None,
     torch_threads: Annotated[int | None, typer.Option(help="torch intra-op threads [default: torch's]")] = None,
+    announce_grace_s: Annotated[float | None, typer.Option(
+        help="keep serving the last checkpoint's weights this long before exiting [default: 10]")] = None,
     zenoh_mode: ZenohModeOpt = None,
     zenoh_connect: ZenohConnectOpt = None,
     zenoh_listen: ZenohListenOpt = None,
@@ -41,17 +43,21 @@ def train(
     from services.train.service import TrainingInputError, run_training
     from services.train.settings import TrainSettings
     from shared.model.checkpoint import ModelCheckpointError
+    from shared.train.loop import RunExistsError
 
     settings = settings_or_exit(
         TrainSettings, preset=preset, out=out, data=data or None, val_data=val_data, subscribe=subscribe, steps=steps,
         batch_size=batch_size, lr=lr, lr_decay_every=lr_decay_every, device=device, bf16=bf16, seed=seed,
         resume=resume, init_from=init_from, checkpoint_every=checkpoint_every, keep_last=keep_last,
         val_every=val_every, replay_frames=replay_frames, stream_timeout_s=stream_timeout_s, model_name=model_name,
-        torch_threads=torch_threads,
+        torch_threads=torch_threads, announce_grace_s=announce_grace_s,
         **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
     try:
         result = run_training(settings)
-    except (TrainingInputError, ModelCheckpointError, RuntimeError) as e:
+    except (TrainingInputError, ModelCheckpointError, RunExistsError, RuntimeError) as e:
         raise fail(str(e), code=3) from None
+    failures = f", {result.checkpoint_failures} checkpoint writes failed" if result.checkpoint_failures else ""
     typer.echo(f"step {result.step}, loss {result.final_loss:.4f}, {result.samples_per_s:.1f} samples/s, "
-               f"checkpoint {result.last_checkpoint.path if result.last_checkpoint else '-'}")
+               f"checkpoint {result.last_checkpoint.path if result.last_checkpoint else '-'}{failures}")
+    if not result.final_saved:
+        raise fail(f"the checkpoint of step {result.step} could not be written (see the log above)", code=3)

@@ -21,7 +21,7 @@ from shared.model.presets import preset_config
 from shared.pipeline.signals import stop_event_on_signals
 from shared.train.config import TrainConfig
 from shared.train.distributed import init_distributed, shutdown_distributed
-from shared.train.loop import Trainer, TrainResult
+from shared.train.loop import Trainer, TrainResult, check_new_run
 from shared.train.presets import preset_train_defaults
 from shared.train.sources import BatchSource, without_rgb
 from shared.train.validation import Validator
@@ -51,6 +51,8 @@ def build_configs(settings: TrainSettings) -> tuple[TrainConfig, FSNetConfig]:
 
 
 def run_training(settings: TrainSettings) -> TrainResult:
+    if not settings.resume:  # refused before any data is read or any rank starts
+        check_new_run(settings.out)
     if settings.torch_threads:
         torch.set_num_threads(settings.torch_threads)
     config, model_config = build_configs(settings)
@@ -80,7 +82,8 @@ def run_training(settings: TrainSettings) -> TrainResult:
             announcer = None
             if session is not None and dist.is_main:
                 announcer = ModelAnnouncer(session, settings.model_name, settings.out.name, model_config.preset,
-                                           model_config.rotation.name, list(model_config.categories))
+                                           model_config.rotation.name, list(model_config.categories),
+                                           settings.signing_key, settings.announce_grace_s)
                 stack.callback(announcer.close)
             validator = _validator(settings, config) if settings.val_data and settings.val_every else None
             trainer = Trainer(config, model_config, source, settings.out, dist, resume=settings.resume,

@@ -5,10 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import NoDecode
 
 from shared.messages.keys import check_key_chunk
+from shared.security import SigningKey
 from shared.transport.settings import ZenohSettings
 
 
@@ -34,6 +35,12 @@ class TrainSettings(ZenohSettings):
     replay_frames: int = Field(default=256, ge=1, description="frames held for a live stream")
     stream_timeout_s: float = Field(default=60.0, gt=0)
     model_name: str = Field(default="fsnet", description="announced on fsnet/models/<name>")
+    model_signing_key: SecretStr | None = Field(default=None, description=(
+        "base64 Ed25519 private key that signs model announcements (make a pair with fsnet keygen); "
+        "environment only, a flag would show in ps; unset: announcements go out unsigned, and servers refuse them"))
+    announce_grace_s: float = Field(default=10.0, ge=0, le=3600, description=(
+        "after the last announcement, keep answering weights queries this long before exiting, so the final "
+        "checkpoint reaches the servers"))
     torch_threads: int | None = Field(default=None, ge=1, le=256, description=(
         "torch intra-op threads; on a small CPU shared with renderers 1 is fastest (docs/training.md)"))
 
@@ -63,6 +70,17 @@ class TrainSettings(ZenohSettings):
     @classmethod
     def _key_chunk(cls, value: str) -> str:
         return check_key_chunk(value, "model name")
+
+    @field_validator("model_signing_key")
+    @classmethod
+    def _signing_key(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is not None:
+            SigningKey.from_base64(value.get_secret_value())
+        return value
+
+    @property
+    def signing_key(self) -> SigningKey | None:
+        return SigningKey.from_base64(self.model_signing_key.get_secret_value()) if self.model_signing_key else None
 
     @field_validator("device")
     @classmethod

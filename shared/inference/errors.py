@@ -50,6 +50,12 @@ class BadInput(InferenceError):
     status, slug, title = 400, "undecodable", "Undecodable input"
 
 
+class Unauthorized(InferenceError):
+    """No API key, or the wrong one, where FSNET_API_KEY is set (HTTP and the fsnet/estimate queryable)."""
+
+    status, slug, title = 401, "unauthorized", "Missing or wrong API key"
+
+
 class PayloadTooLarge(InferenceError):
     status, slug, title = 413, "too-large", "Request body too large"
 
@@ -90,4 +96,4 @@ class InferenceFailed(InferenceError):
 
 
 __all__ = ["PROBLEM_JSON", "BadInput", "DeadlineExceeded", "InferenceError", "InferenceFailed", "InvalidInput",
-           "NotReady", "Overloaded", "PayloadTooLarge", "Problem", "UnsupportedMediaType"]
+           "NotReady", "Overloaded", "PayloadTooLarge", "Problem", "Unauthorized", "UnsupportedMediaType"]

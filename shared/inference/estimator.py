@@ -94,6 +94,8 @@ class Estimator:
                     result = f"cannot crop this box: {e}"
                 if isinstance(result, str):
                     problem = result
+                elif not np.isfinite(result).all():  # caught here, it is this object's error, not its batch's
+                    problem = "the crop gave non-finite points (check the intrinsics and the depth scale)"
                 else:
                     points.append(result)
                     category.append(info.categories.index(obj.category))

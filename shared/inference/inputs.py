@@ -78,25 +78,36 @@ def parse_json_object(body: bytes | str, what: str) -> dict[str, Any]:
     return raw
 
 
-def _validate(model: type[Message], raw: dict[str, Any], what: str) -> Any:
+def check_object_count(count: int, max_objects: int | None, what: str) -> None:
+    """Refuse more objects than the server's limit before any of them costs work."""
+    if max_objects is not None and count > max_objects:
+        raise InvalidInput(f"{what} has {count} objects; this server takes at most {max_objects} "
+                           "(FSNET_MAX_OBJECTS)")
+
+
+def _validate(model: type[Message], raw: dict[str, Any], what: str, max_objects: int | None) -> Any:
     if raw.get("schema_version", SCHEMA_VERSION) != SCHEMA_VERSION:
         raise InvalidInput(f"{what} has schema_version {raw['schema_version']!r}; this service reads "
                            f"version {SCHEMA_VERSION}")
-    if not raw.get("detections"):
+    detections = raw.get("detections")
+    if not detections:
         raise InvalidInput(NO_DETECTIONS)
+    if isinstance(detections, list):  # counted before validation: 2000 detections cost nothing to refuse
+        check_object_count(len(detections), max_objects, what)
     try:
         return model.model_validate(raw)
     except ValidationError as e:
         raise InvalidInput(f"{what}: {validation_summary(e)}") from None
 
 
-def parse_estimate_request(body: bytes | str) -> EstimateRequest:
-    """An :class:`EstimateRequest` from JSON bytes: 400 if not JSON, 422 if not a valid request."""
-    return _validate(EstimateRequest, parse_json_object(body, "request body"), "request")
+def parse_estimate_request(body: bytes | str, max_objects: int | None = None) -> EstimateRequest:
+    """An :class:`EstimateRequest` from JSON bytes: 400 if not JSON, 422 if not a valid request or
+    more than ``max_objects`` detections."""
+    return _validate(EstimateRequest, parse_json_object(body, "request body"), "request", max_objects)
 
 
-def parse_estimate_meta(body: bytes | str) -> EstimateMeta:
-    return _validate(EstimateMeta, parse_json_object(body, "meta part"), "meta")
+def parse_estimate_meta(body: bytes | str, max_objects: int | None = None) -> EstimateMeta:
+    return _validate(EstimateMeta, parse_json_object(body, "meta part"), "meta", max_objects)
 
 
 def _objects(detections: list[Detection]) -> list[ObjectQuery]:
@@ -135,9 +146,10 @@ def decode_multipart(meta: EstimateMeta, depth_png: bytes, rgb: bytes | None) ->
     return _decode(meta, depth_png, meta.depth_scale_m, rgb, time.perf_counter())
 
 
-def decode_frame_objects(frame: Frame) -> DecodedFrame:
-    """A streamed frame with its annotated 2D boxes as the detections."""
+def decode_frame_objects(frame: Frame, max_objects: int | None = None) -> DecodedFrame:
+    """A streamed frame with its annotated 2D boxes as the detections (422 above ``max_objects``)."""
     started = time.perf_counter()
+    check_object_count(len(frame.meta.objects), max_objects, f"frame {frame.meta.source_id}/{frame.meta.seq}")
     objects = [ObjectQuery(o.category, 1.0, tuple(o.bbox_xyxy), o.instance_id) if o.bbox_xyxy is not None
                else ObjectQuery(o.category, 1.0, (0.0, 0.0, 0.0, 0.0), o.instance_id,
                                 error="not visible in the frame (no 2D box)")

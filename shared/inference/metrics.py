@@ -28,18 +28,33 @@ class InferenceMetrics:
         self.queue_wait_seconds = Histogram("fsnet_queue_wait_seconds", "time a request waited for its batch",
                                             buckets=_LATENCY_BUCKETS, registry=r)
         self.queue_depth = Gauge("fsnet_queue_depth", "requests waiting for the inference worker", registry=r)
+        self.queued_objects = Gauge("fsnet_queued_objects", "objects accepted and not yet run by the inference "
+                                    "worker", registry=r)
+        self.batch_isolations = Counter("fsnet_batch_isolations", "network batches that failed and were run "
+                                        "again one request at a time", registry=r)
+        self.isolated_failures = Counter("fsnet_isolated_failures", "requests the network failed on by "
+                                         "themselves (answered with inference-failed)", registry=r)
+        self.requests_dropped = Counter("fsnet_requests_dropped", "requests dropped before (the rest of) their "
+                                        "objects ran, by reason (deadline, cancelled)", ["reason"], registry=r)
         self.objects = Counter("fsnet_objects", "objects answered, by result (ok or error)", ["result"], registry=r)
         self.model_info = Gauge("fsnet_model_info", "1 for the model version being served", ["version"], registry=r)
         self.reloads = Counter("fsnet_model_reloads", "model loads by result (ok, failed)", ["result"], registry=r)
+        self.announcements = Counter("fsnet_model_announcements", "model announcements by result (accepted, "
+                                     "unsigned, bad_signature, no_key, wrong_key, replayed)", ["result"], registry=r)
+        self.queries = Counter("fsnet_estimate_queries", "fsnet/estimate queries by result (ok, unauthorized, "
+                               "busy, error)", ["result"], registry=r)
         self.published = Counter("fsnet_poses_published", "pose estimates published on zenoh", registry=r)
         self.stream_frames = Counter("fsnet_stream_frames", "streamed frames by outcome "
                                      "(estimated, dropped: oldest evicted when frames come too fast, "
-                                     "busy: queue full, failed)", ["outcome"], registry=r)
+                                     "busy: queue full, refused: too many objects, failed)", ["outcome"], registry=r)
         self.zenoh_rejected = Gauge("fsnet_zenoh_rejected_payloads", "zenoh payloads that failed to decode",
                                     registry=r)
 
     def watch_queue(self, depth: Callable[[], int]) -> None:
         self.queue_depth.set_function(depth)
+
+    def watch_queued_objects(self, objects: Callable[[], int]) -> None:
+        self.queued_objects.set_function(objects)
 
     def watch_rejected(self, rejected: Callable[[], int]) -> None:
         self.zenoh_rejected.set_function(rejected)

@@ -3,10 +3,10 @@
 Both only *request* a load from :class:`ModelRegistry`, which builds and warms the model in the
 background and swaps it in between batches (or keeps the old one if the new one fails).
 
-Announcements: a :class:`ModelAnnouncement` on ``fsnet/models/<name>`` names the weights key;
-the service queries it and expects one reply whose payload is the ``model.safetensors`` bytes
-and whose attachment is the ``model.json`` bytes. The weights must match the announced size and
-SHA-256 before anything is built from them.
+Announcements: a signed :class:`ModelAnnouncement` on ``fsnet/models/<name>`` names the weights key;
+the service verifies the signature before fetching anything, then queries the key and expects one
+reply whose payload is the ``model.safetensors`` bytes and whose attachment is the ``model.json``
+bytes. Both must match the announced size and SHA-256 digests before anything is built from them.
 """
 
 from __future__ import annotations
@@ -28,9 +28,12 @@ from shared.inference.checkpoints import (
     parse_model_json,
     recorded_crop,
 )
+from shared.inference.metrics import InferenceMetrics
 from shared.inference.model import ModelFactory, ModelIdentity, PoseModel
 from shared.inference.registry import ModelRegistry
 from shared.messages import ModelAnnouncement, decode_model_announcement
+from shared.messages.keys import models_key
+from shared.security import AnnouncementRefused, VerifyKey, verify_announcement
 from shared.transport import DecodingSubscriber
 
 log = logging.getLogger(__name__)
@@ -80,7 +83,10 @@ class CheckpointWatcher:
 
 def fetch_announced_model(session: zenoh.Session, announcement: ModelAnnouncement, factory: ModelFactory,
                           timeout_s: float = 30.0) -> PoseModel:
-    """Query the announced weights, check size and SHA-256, and build the model."""
+    """Query the announced weights, check them against the announcement's size and digests, build the model.
+
+    Whoever answers the query, the bytes are only used if they are the ones the (verified) announcement names.
+    """
     key = announcement.weights_key
     for reply in session.get(key, timeout=timeout_s):
         if reply.err is not None:
@@ -93,24 +99,57 @@ def fetch_announced_model(session: zenoh.Session, announcement: ModelAnnouncemen
             raise ModelLoadError(f"{key}: SHA-256 {sha256} does not match the announced {announcement.sha256}")
         if reply.ok.attachment is None:
             raise ModelLoadError(f"{key}: the reply has no model.json attachment")
-        model_json = parse_model_json(reply.ok.attachment.to_bytes(), key)
+        config = reply.ok.attachment.to_bytes()
+        if hashlib.sha256(config).hexdigest() != announcement.config_sha256:
+            raise ModelLoadError(f"{key}: model.json does not match the announced config_sha256")
+        model_json = parse_model_json(config, key)
         identity = ModelIdentity(announcement.version, sha256, key, recorded_crop(model_json))
         return build_model(weights, model_json, identity, factory)
     raise ModelLoadError(f"no reply from {key} within {timeout_s:.0f} s")
 
 
 class AnnouncementReloader:
-    """Subscribe to model announcements on ``key`` and load each announced model."""
+    """Subscribe to model announcements on ``key``; load each one that is authentic and new.
+
+    Refused before anything is fetched, counted in ``fsnet_model_announcements_total{result}`` and
+    logged: announcements not signed by ``verify_key`` (unless ``allow_unsigned``, development only),
+    one published on another model's key, and replays (not newer than the last one accepted for that
+    model name, so an old signed announcement cannot roll a server back).
+    """
 
     def __init__(self, session: zenoh.Session, key: str, registry: ModelRegistry, factory: ModelFactory,
+                 metrics: InferenceMetrics, verify_key: VerifyKey | None, allow_unsigned: bool = False,
                  timeout_s: float = 30.0):
         self._session = session
         self._registry = registry
         self._factory = factory
+        self._metrics = metrics
+        self._verify_key = verify_key
+        self._allow_unsigned = allow_unsigned
         self._timeout_s = timeout_s
+        self._newest_ns: dict[str, int] = {}
+        if verify_key is None and not allow_unsigned:
+            log.warning("no model verify key (FSNET_MODEL_VERIFY_KEY): every model announcement will be refused")
         self.subscriber = DecodingSubscriber(session, key, decode_model_announcement, self._on_announcement)
 
-    def _on_announcement(self, announcement: ModelAnnouncement, _sample: zenoh.Sample) -> None:
+    def _check(self, announcement: ModelAnnouncement, sample_key: str) -> None:
+        if sample_key != models_key(announcement.name):
+            raise AnnouncementRefused("wrong_key", f"announcement of {announcement.name!r} arrived on {sample_key}")
+        verify_announcement(announcement, self._verify_key, self._allow_unsigned)
+        newest = self._newest_ns.get(announcement.name, -1)
+        if announcement.created_ns <= newest:
+            raise AnnouncementRefused("replayed", f"announcement {announcement.version!r} is not newer than the "
+                                      f"last one accepted for {announcement.name!r}")
+
+    def _on_announcement(self, announcement: ModelAnnouncement, sample: zenoh.Sample) -> None:
+        try:
+            self._check(announcement, str(sample.key_expr))
+        except AnnouncementRefused as e:
+            self._metrics.announcements.labels(result=e.reason).inc()
+            log.warning("refused model announcement (%s): %s", e.reason, e)
+            return
+        self._newest_ns[announcement.name] = announcement.created_ns
+        self._metrics.announcements.labels(result="accepted").inc()
         current = self._registry.current
         if current is not None and current.info.sha256 == announcement.sha256:
             return

@@ -33,13 +33,15 @@ class StreamCounts:
     estimated: int = 0
     dropped: int = 0  # evicted unseen because newer frames arrived
     busy: int = 0  # refused by a full inference queue
+    refused: int = 0  # more objects than the server takes (FSNET_MAX_OBJECTS), refused unseen
     failed: int = 0
 
 
 class FrameStream:
     def __init__(self, session: zenoh.Session, key: str, estimator: Estimator, metrics: InferenceMetrics,
-                 capacity: int = 2):
+                 capacity: int = 2, max_objects: int | None = None):
         self.key = key
+        self._max_objects = max_objects
         self.counts = StreamCounts()
         self._estimator = estimator
         self._metrics = metrics
@@ -54,6 +56,14 @@ class FrameStream:
     def _on_frame(self, frame: Frame, _sample: zenoh.Sample) -> None:
         with self._cond:
             self.counts.received += 1
+            if self._max_objects is not None and len(frame.meta.objects) > self._max_objects:
+                self.counts.refused += 1
+                self._metrics.stream_frames.labels(outcome="refused").inc()
+                if self.counts.refused == 1 or self.counts.refused % 1000 == 0:  # a flood must not flood the log
+                    log.warning("refused frame %s/%d: %d objects, the limit is %d (%d refused so far)",
+                                frame.meta.source_id, frame.meta.seq, len(frame.meta.objects), self._max_objects,
+                                self.counts.refused)
+                return
             if len(self._ring) >= self._capacity:
                 self._ring.popleft()
                 self.counts.dropped += 1

@@ -18,6 +18,9 @@ Matrix3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
 BBoxXYXY = Annotated[list[float], Field(min_length=4, max_length=4,
                                         description="(x1, y1, x2, y2) in pixels; see docs/conventions.md")]
 MAX_IMAGE_SIDE = 8192
+#: The most objects one message may carry (a request's detections, a frame's annotations); a server's
+#: own limit (``FSNET_MAX_OBJECTS``) may be lower.
+MAX_OBJECTS = 256
 
 
 class Message(BaseModel):
@@ -26,13 +29,22 @@ class Message(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class Intrinsics(Message):
-    """Pinhole intrinsics of an undistorted image, pixels; OpenCV pixel-centre convention."""
+MIN_FOCAL_PX, MAX_FOCAL_PX = 1.0, 1e5
 
-    fx: float = Field(gt=0, le=1e5, description="focal length along x, pixels")
-    fy: float = Field(gt=0, le=1e5, description="focal length along y, pixels")
-    cx: float = Field(description="principal point x (column), pixels")
-    cy: float = Field(description="principal point y (row), pixels")
+
+class Intrinsics(Message):
+    """Pinhole intrinsics of an undistorted image, pixels; OpenCV pixel-centre convention.
+
+    The bounds are physical: a focal length of 1 pixel is a field of view near 180 degrees on a
+    2-pixel image and 100 000 pixels a telescope, so anything outside is a unit mistake or an attack
+    (a focal length of 1e-40 made every back-projected point infinite). The principal point lies
+    within one image size of the image.
+    """
+
+    fx: float = Field(ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, description="focal length along x, pixels")
+    fy: float = Field(ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, description="focal length along y, pixels")
+    cx: float = Field(description="principal point x (column), pixels, in [-width, 2 width]")
+    cy: float = Field(description="principal point y (row), pixels, in [-height, 2 height]")
     width: int = Field(gt=0, le=MAX_IMAGE_SIDE, description="image width, pixels")
     height: int = Field(gt=0, le=MAX_IMAGE_SIDE, description="image height, pixels")
 

@@ -28,6 +28,7 @@ from pydantic import Field, ValidationError, model_validator
 
 from shared.categories import Category
 from shared.messages.common import (
+    MAX_OBJECTS,
     SCHEMA_VERSION,
     BBoxXYXY,
     Intrinsics,
@@ -80,7 +81,7 @@ class FrameMeta(Message):
     intrinsics: Intrinsics
     depth_scale_m: float | None = Field(default=None, gt=0,
                                         description="metres per unit of a uint16 depth; None for float32 metres")
-    objects: list[ObjectAnnotation] = Field(default_factory=list)
+    objects: list[ObjectAnnotation] = Field(default_factory=list, max_length=MAX_OBJECTS)
 
 
 @dataclass(frozen=True, eq=False)

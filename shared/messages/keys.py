@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import re
 
-_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+#: One key-expression chunk: no ``/``, no wildcard, no space.
+KEY_CHUNK_PATTERN = r"^[A-Za-z0-9_.\-]+$"
+_CHUNK = re.compile(KEY_CHUNK_PATTERN)
 
 FRAMES_ALL = "fsnet/frames/**"
 POSES_ALL = "fsnet/poses/**"

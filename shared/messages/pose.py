@@ -20,6 +20,7 @@ from shared.categories import Category
 from shared.geometry.boxes import box_corners_cam
 from shared.geometry.rotations import matrix_to_quaternion_xyzw
 from shared.messages.common import (
+    MAX_OBJECTS,
     SCHEMA_VERSION,
     BBoxXYXY,
     Intrinsics,
@@ -60,7 +61,7 @@ class EstimateRequest(Message):
     intrinsics: Intrinsics
     depth: DepthImage
     rgb: ColorImage | None = None
-    detections: list[Detection] = Field(min_length=1, max_length=256, description=(
+    detections: list[Detection] = Field(min_length=1, max_length=MAX_OBJECTS, description=(
         "objects to estimate, at least one: there is no 2D detector yet, so detections are required"))
 
 

@@ -25,7 +25,11 @@ from shared.bench.transport import free_tcp_port
 from shared.inference import ModelFactory
 from shared.inference.images import encode_color_png, encode_depth_png
 from shared.messages import REAL275_INTRINSICS
+from shared.security import generate_keypair
 from tests.shared.test_inference_support import tiny_factory
+
+#: The key pair of the tests' "trainer": servers built by :func:`infer_settings` trust its public half.
+SIGNING_KEY, VERIFY_KEY = generate_keypair()
 
 
 @dataclass
@@ -54,10 +58,11 @@ def slow_factory(seconds: float) -> ModelFactory:
 
 
 def infer_settings(tmp_path: Path, **overrides: Any) -> InferSettings:
-    """Settings isolated in ``tmp_path``: no default model, no run, a loopback zenoh listener."""
+    """Settings isolated in ``tmp_path``: no default model, no run, a loopback zenoh listener, announcements
+    verified with :data:`VERIFY_KEY`."""
     values: dict[str, Any] = dict(port=free_tcp_port(), models_dir=tmp_path / "models" / "default",
                                   runs_dir=tmp_path / "runs", zenoh_listen=[f"tcp/127.0.0.1:{free_tcp_port()}"],
-                                  watch_interval_s=0.2)
+                                  watch_interval_s=0.2, model_verify_key=VERIFY_KEY.to_base64())
     values.update(overrides)
     return InferSettings(**values)
 

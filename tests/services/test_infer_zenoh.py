@@ -29,9 +29,10 @@ from shared.messages import (
     make_frame,
 )
 from shared.messages.keys import ESTIMATE, model_weights_key, models_key
+from shared.security import sign_announcement
 from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
 from shared.transport import FRAMES_QOS, MODELS_QOS, ZenohSettings, declare_publisher, open_session
-from tests.services.test_infer_support import infer_settings, request_dict, running_server, slow_factory
+from tests.services.test_infer_support import SIGNING_KEY, infer_settings, request_dict, running_server, slow_factory
 from tests.shared.test_inference_support import wait_for, write_checkpoint
 
 
@@ -148,9 +149,10 @@ def test_announced_models_are_fetched_checked_and_swapped_in(server, tmp_path):
     key = model_weights_key("tiny")
 
     def announce(version: str, sha256: str) -> ModelAnnouncement:
-        return ModelAnnouncement(name="tiny", version=version, step=7, preset="tiny-test", representation="r6d",
-                                 categories=["mug"], sha256=sha256, nbytes=len(weights), weights_key=key,
-                                 created_ns=time.time_ns())
+        return sign_announcement(ModelAnnouncement(
+            name="tiny", version=version, step=7, preset="tiny-test", representation="r6d", categories=["mug"],
+            sha256=sha256, nbytes=len(weights), config_sha256=hashlib.sha256(model_json).hexdigest(),
+            weights_key=key, created_ns=time.time_ns()), SIGNING_KEY)
 
     with client_session(server) as session, server.client() as client:
         queryable = serve_weights(session, key, weights, model_json)

@@ -207,7 +207,7 @@ def test_bad_estimate_requests_name_the_field(body, where):
 
 def test_model_announcement_round_trip_and_errors():
     ann = ModelAnnouncement(name="fsnet", version="demo-step000010", step=10, preset="cpu", representation="fvr",
-                            categories=["mug"], sha256="0" * 64, nbytes=1234,
+                            categories=["mug"], sha256="0" * 64, nbytes=1234, config_sha256="1" * 64,
                             weights_key="fsnet/models/fsnet/weights", created_ns=1)
     assert decode_model_announcement(encode_model_announcement(ann)) == ann
     with pytest.raises(MessageDecodeError, match="not JSON"):

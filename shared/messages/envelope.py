@@ -30,7 +30,9 @@ _ALIGN = 64
 _PREFIX = struct.Struct("<4sI")
 #: dtypes allowed on the wire, always little-endian.
 WIRE_DTYPES = frozenset({"|u1", "<u2", "<i4", "<u4", "<f4", "<f8", "|b1"})
-_MAX_HEADER_BYTES = 1 << 20
+#: The largest JSON header a receiver parses: a frame of MAX_OBJECTS objects needs about 75 KB, and a
+#: bigger header is refused before parsing (550 KB of JSON cost 30-50 ms to parse on a 2-core machine).
+_MAX_HEADER_BYTES = 256 * 1024
 
 
 def _wire_dtype(array: np.ndarray) -> str:
@@ -99,7 +101,10 @@ def decode_envelope(payload: bytes | bytearray | memoryview, expected_kind: str)
     magic, header_len = _PREFIX.unpack_from(buf, 0)
     if magic != MAGIC:
         raise MessageDecodeError("magic", f"{expected_kind} payload starts with {bytes(magic)!r}, not {MAGIC!r}")
-    if header_len > _MAX_HEADER_BYTES or _PREFIX.size + header_len > buf.nbytes:
+    if header_len > _MAX_HEADER_BYTES:
+        raise MessageDecodeError("header_size", f"{expected_kind} header of {header_len} bytes is over the "
+                                 f"{_MAX_HEADER_BYTES}-byte limit")
+    if _PREFIX.size + header_len > buf.nbytes:
         raise MessageDecodeError("truncated", f"{expected_kind} header of {header_len} bytes does not fit "
                                  f"a {buf.nbytes}-byte payload")
     try:

@@ -49,7 +49,7 @@ class ObjectAnnotation(Message):
 
     instance_id: int = Field(ge=1, le=65535, description="value of this object's pixels in ``mask``")
     category: Category
-    mesh_id: str = Field(min_length=1, description="identifier of the mesh, e.g. 'procedural/mug/000123'")
+    mesh_id: str = Field(min_length=1, max_length=256, description="identifier of the mesh, e.g. 'procedural/mug/000123'")
     rotation: Matrix3 = Field(
         description="R_cam_from_obj, row-major 3x3; columns are the object axes in the camera frame")
     translation_m: Vec3 = Field(
@@ -139,6 +139,9 @@ def decode_frame(payload: bytes | bytearray | memoryview) -> Frame:
     """
     env = decode_envelope(payload, FRAME_KIND)
     check_schema_version(env.meta.get("schema_version"), FRAME_KIND)
+    objects = env.meta.get("objects")
+    if isinstance(objects, list) and len(objects) > MAX_OBJECTS:  # before validating thousands of them
+        raise MessageDecodeError("fields", f"frame meta: objects: {len(objects)} objects, at most {MAX_OBJECTS}")
     try:
         meta = FrameMeta.model_validate(env.meta)
     except ValidationError as e:

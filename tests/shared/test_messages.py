@@ -99,7 +99,7 @@ def test_make_frame_checks_arrays_against_meta():
 @pytest.mark.parametrize("mutate, reason", [
     (lambda b: b[:3], "truncated"),
     (lambda b: b"XXXX" + b[4:], "magic"),
-    (lambda b: b[:4] + struct.pack("<I", 10 ** 8) + b[8:], "truncated"),
+    (lambda b: b[:4] + struct.pack("<I", 10 ** 8) + b[8:], "header_size"),
     (lambda b: b[:8] + b"{not json" + b[17:], "header"),
     (lambda b: b[: len(b) // 2], "truncated"),
     (lambda b: b"", "truncated"),

@@ -102,7 +102,7 @@ def dataset(
     with tqdm(total=settings.scenes, unit="scene", desc=f"{settings.split} scenes") as bar:
         try:
             report = run_dataset(settings, on_scene=lambda _scene: bar.update())
-        except ValueError as e:  # bad meshes, nothing fits on the table, a mismatching dataset folder
+        except ValueError as e:  # bad meshes, nothing fits on the table, a mismatching or foreign dataset folder
             raise fail(str(e)) from None
         except KeyboardInterrupt:
             # The scene being written has no scene_gt.json yet: a rerun redoes it from scratch.

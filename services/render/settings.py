@@ -8,6 +8,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import NoDecode
 
+from shared.bop.writer import check_folder
 from shared.categories import Category, parse_categories
 from shared.messages import REAL275_INTRINSICS, Intrinsics
 from shared.messages.keys import check_key_chunk
@@ -120,6 +121,7 @@ class DatasetSettings(SceneSettings):
     def _out_is_a_folder(cls, value: Path) -> Path:
         if value.exists() and not value.is_dir():
             raise ValueError(f"{str(value)!r} exists and is not a folder")
+        check_folder(value)  # before any progress bar; the writer checks again when it claims the folder
         return value
 
 

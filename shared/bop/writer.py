@@ -13,6 +13,11 @@ Atomicity: every file is written to a temporary name and renamed. A scene is com
 ``scene_gt.json`` exists, and that file is written last, after its images, the other scene
 files and the models it references. A resumed run skips complete scenes and rewrites an
 incomplete one from scratch, so no half-written frame is ever part of a complete scene.
+
+Ownership: rewriting deletes incomplete scene folders, so the writer works only in a folder of
+its own: one it creates (or finds empty) gets a ``.fsnet-dataset`` marker, one with the marker
+is resumed, and any other non-empty folder is refused before anything in it is touched. A
+dataset written before the marker existed is recognised by a split's ``fsnet_split.json``.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+import shared
 from shared.bop import layout
 from shared.bop.files import read_json, write_bytes_atomic, write_json_atomic, write_png_atomic
 from shared.bop.models import model_info, model_ply_bytes
@@ -34,10 +40,44 @@ from shared.shapes.base import ObjectShape
 
 _MM = 1000.0
 _EMPTY_BOX = [-1, -1, -1, -1]
+DATASET_MARKER = ".fsnet-dataset"
 
 
 class DatasetMismatchError(ValueError):
     """An output folder already holds a split generated with other settings."""
+
+
+class DatasetFolderError(ValueError):
+    """An output folder that is not empty and holds no dataset written by fsnet."""
+
+
+def check_folder(root: Path) -> None:
+    """Refuse a folder the writer must not work in; changes nothing.
+
+    Raises:
+        DatasetFolderError: ``root`` is not empty and holds no dataset of ours.
+    """
+    if (root / DATASET_MARKER).is_file() or not root.is_dir():
+        return
+    if any(root.iterdir()) and not _written_before_the_marker(root):
+        raise DatasetFolderError(f"{root} is not empty and is not a dataset written by fsnet (no {DATASET_MARKER}):"
+                                 f" choose a new or empty --out")
+
+
+def claim_folder(root: Path) -> None:
+    """Make ``root`` a dataset folder of ours (created, or found empty) or accept one that is.
+
+    Raises:
+        DatasetFolderError: see :func:`check_folder`; nothing in ``root`` was changed.
+    """
+    check_folder(root)
+    if not (root / DATASET_MARKER).is_file():
+        root.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(root / DATASET_MARKER, {"written_by": "fsnet", "version": shared.__version__})
+
+
+def _written_before_the_marker(root: Path) -> bool:
+    return any((p / layout.SPLIT_JSON).is_file() for p in root.iterdir() if p.is_dir())
 
 
 def _xywh(mask: np.ndarray) -> list[int]:
@@ -67,6 +107,7 @@ class BopWriter:
         depth_scale_mm: millimetres per depth PNG unit.
 
     Raises:
+        DatasetFolderError: ``root`` is not empty and not a dataset of ours (:func:`claim_folder`).
         DatasetMismatchError: the split exists with different generation settings.
     """
 
@@ -77,6 +118,7 @@ class BopWriter:
         self.root = Path(root)
         self.split = split
         self.depth_scale_mm = depth_scale_mm
+        claim_folder(self.root)
         (self.root / layout.MODELS_DIR).mkdir(parents=True, exist_ok=True)
         (self.root / split).mkdir(parents=True, exist_ok=True)
         self._check_generation(generation)
@@ -192,4 +234,5 @@ class BopWriter:
         return camera, gts, infos, sidecar
 
 
-__all__ = ["BopWriter", "DatasetMismatchError"]
+__all__ = ["DATASET_MARKER", "BopWriter", "DatasetFolderError", "DatasetMismatchError", "check_folder",
+           "claim_folder"]

@@ -13,8 +13,13 @@ Layout of a run folder::
 
 A checkpoint directory is written under a temporary name and renamed into place only once
 every file is on disk (fsync'd), then ``LATEST`` is replaced atomically. A kill -9 at any
-moment therefore leaves the previous checkpoint complete and ``LATEST`` pointing at it.
-Nothing is ever unpickled: tensors come from safetensors, everything else from JSON.
+moment therefore leaves a complete checkpoint that ``LATEST`` points at: re-saving a step that
+exists (a resumed run) points ``LATEST`` at the new copy, then at the old one moved aside, while
+the new one is renamed into place (``LATEST`` may name such a hidden ``.step-*`` folder for that
+moment). A failed write (disk full) removes its temporary folder and raises ``OSError``; the
+previous checkpoint stays. Step folders are ordered by their parsed step number, never by name
+(``step-1000000`` is newer than ``step-999000``). Nothing is ever unpickled: tensors come from
+safetensors, everything else from JSON.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
+import secrets
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,8 +50,26 @@ class CheckpointError(ValueError):
     """A checkpoint that is missing, incomplete, or does not match what is asked of it."""
 
 
+_STEP_DIR = re.compile(r"step-([0-9]+)")
+
+
 def step_dir_name(step: int) -> str:
     return f"step-{step:06d}"
+
+
+def checkpoint_step(path: Path) -> int | None:
+    """The step a ``step-N`` folder name stands for, or None for any other name."""
+    match = _STEP_DIR.fullmatch(Path(path).name)
+    return int(match.group(1)) if match else None
+
+
+def step_dirs(run_dir: Path) -> list[Path]:
+    """A run's ``step-N`` folders (complete or not), oldest step first."""
+    root = Path(run_dir) / CHECKPOINTS_DIR
+    if not root.is_dir():
+        return []
+    steps = [(step, p) for p in root.iterdir() if (step := checkpoint_step(p)) is not None and p.is_dir()]
+    return [p for _, p in sorted(steps)]
 
 
 def _fsync_dir(path: Path) -> None:
@@ -138,53 +163,96 @@ def file_sha256(path: Path) -> str:
 def save_checkpoint(run_dir: Path, step: int, model_state: dict[str, torch.Tensor], model_json: dict[str, Any],
                     optimizer: torch.optim.Optimizer | None, train_state: dict[str, Any], keep_last: int = 3
                     ) -> SavedCheckpoint:
-    """Write ``step-XXXXXX`` atomically under ``run_dir/checkpoints``, point LATEST at it, prune old ones."""
+    """Write ``step-XXXXXX`` atomically under ``run_dir/checkpoints``, point LATEST at it, prune old ones.
+
+    Raises:
+        OSError: the write failed (disk full, permissions); its temporary folder is gone and the
+            previous checkpoint is still the one LATEST points at.
+    """
     root = Path(run_dir) / CHECKPOINTS_DIR
     root.mkdir(parents=True, exist_ok=True)
     final = root / step_dir_name(step)
-    tmp = root / f".{final.name}.tmp-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    _save_tensors(tmp / MODEL_WEIGHTS, model_state)
-    _write_json(tmp / MODEL_JSON, model_json)
-    state = dict(train_state, step=step)
-    if optimizer is not None:
-        opt_tensors, opt_rest = optimizer_to_flat(optimizer)
-        _save_tensors(tmp / OPTIMIZER_WEIGHTS, opt_tensors)
-        state["optimizer"] = opt_rest
-    _write_json(tmp / TRAIN_STATE, state)
-    _fsync_dir(tmp)
-    if final.exists():  # re-saving the same step (a resumed run): replace it whole
-        shutil.rmtree(final)
-    os.replace(tmp, final)
-    latest_tmp = root / f".{LATEST}.tmp-{os.getpid()}"
-    latest_tmp.write_text(final.name + "\n")
-    os.replace(latest_tmp, root / LATEST)
-    _fsync_dir(root)
+    # A fresh name every time: a restarted process (pid 1 again in a container) never reuses a
+    # temporary folder that LATEST may still point at.
+    tmp = root / f".{final.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
+    try:
+        tmp.mkdir()
+        _write_files(tmp, step, model_state, model_json, optimizer, train_state)
+        _move_into_place(root, tmp, final)
+    except OSError:
+        if _latest_name(root) != tmp.name:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
     _prune(root, keep_last)
     weights = final / MODEL_WEIGHTS
     return SavedCheckpoint(path=final, step=step, sha256=file_sha256(weights), nbytes=weights.stat().st_size)
 
 
+def _write_files(folder: Path, step: int, model_state: dict[str, torch.Tensor], model_json: dict[str, Any],
+                 optimizer: torch.optim.Optimizer | None, train_state: dict[str, Any]) -> None:
+    _save_tensors(folder / MODEL_WEIGHTS, model_state)
+    _write_json(folder / MODEL_JSON, model_json)
+    state = dict(train_state, step=step)
+    if optimizer is not None:
+        opt_tensors, opt_rest = optimizer_to_flat(optimizer)
+        _save_tensors(folder / OPTIMIZER_WEIGHTS, opt_tensors)
+        state["optimizer"] = opt_rest
+    _write_json(folder / TRAIN_STATE, state)
+    _fsync_dir(folder)
+
+
+def _move_into_place(root: Path, tmp: Path, final: Path) -> None:
+    """Rename the complete ``tmp`` to ``final`` so that LATEST names a complete folder at every moment."""
+    if final.exists():  # re-saving the same step (a resumed run): swap it whole
+        aside = root / tmp.name.replace(".tmp-", ".old-", 1)
+        _point_latest(root, tmp.name)
+        os.replace(final, aside)
+        _point_latest(root, aside.name)
+        os.replace(tmp, final)
+        _point_latest(root, final.name)
+        shutil.rmtree(aside, ignore_errors=True)
+    else:
+        os.replace(tmp, final)
+        _point_latest(root, final.name)
+
+
+def _point_latest(root: Path, name: str) -> None:
+    latest_tmp = root / f".{LATEST}.tmp-{os.getpid()}"
+    try:
+        latest_tmp.write_text(name + "\n")
+        os.replace(latest_tmp, root / LATEST)
+    finally:
+        latest_tmp.unlink(missing_ok=True)
+    _fsync_dir(root)
+
+
+def _latest_name(root: Path) -> str | None:
+    try:
+        return (root / LATEST).read_text().strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
 def _prune(root: Path, keep_last: int) -> None:
-    complete = sorted(p for p in root.glob("step-*") if p.is_dir())
-    for old in complete[:-keep_last] if keep_last > 0 else []:
-        shutil.rmtree(old, ignore_errors=True)
-    for stale in root.glob(".step-*.tmp-*"):  # left by a process killed mid-write
-        shutil.rmtree(stale, ignore_errors=True)
+    latest = _latest_name(root)
+    dirs = step_dirs(root.parent)
+    for old in dirs[:-keep_last] if keep_last > 0 else []:
+        if old.name != latest:
+            shutil.rmtree(old, ignore_errors=True)
+    for stale in [*root.glob(".step-*.tmp-*"), *root.glob(".step-*.old-*")]:  # left by a killed process
+        if stale.name != latest:
+            shutil.rmtree(stale, ignore_errors=True)
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest complete checkpoint of a run, or None when it has none."""
+    """The newest complete checkpoint of a run: the one LATEST names, else the highest complete step."""
     root = Path(run_dir) / CHECKPOINTS_DIR
-    pointer = root / LATEST
-    if pointer.is_file():
-        candidate = root / pointer.read_text().strip()
+    name = _latest_name(root)
+    if name and name == Path(name).name:  # a folder of this run, never a path elsewhere
+        candidate = root / name
         if is_complete(candidate):
             return candidate
-    complete = sorted(p for p in root.glob("step-*") if is_complete(p))
-    return complete[-1] if complete else None
+    return next((p for p in reversed(step_dirs(run_dir)) if is_complete(p)), None)
 
 
 def is_complete(path: Path) -> bool:

@@ -1,7 +1,9 @@
 """The training loop: batches -> online augmentation -> FS-Net -> losses -> Adam -> checkpoints.
 
 Reads top to bottom in :meth:`Trainer.run`. Rank 0 alone writes the metrics CSV, the loss plot and
-checkpoints, and calls ``on_checkpoint`` (the service announces the model over zenoh there).
+checkpoints, and calls ``on_checkpoint`` (the service announces the model over zenoh there). A
+checkpoint that cannot be written (disk full) is logged and counted, and training goes on to the
+next one. A new run never starts in a folder that holds one: that takes ``resume``.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from shared.augment.pipeline import BatchAugmenter
 from shared.model.checkpoint import ModelCheckpointError, config_from_json, model_json
 from shared.model.config import FSNetConfig
 from shared.train.checkpoint import (
+    CHECKPOINTS_DIR,
     LoadedCheckpoint,
     SavedCheckpoint,
     latest_checkpoint,
@@ -34,7 +37,7 @@ from shared.train.checkpoint import (
 )
 from shared.train.config import TrainConfig, jsonable
 from shared.train.distributed import DistInfo
-from shared.train.metrics import MetricsLog, plot_losses
+from shared.train.metrics import METRICS_CSV, MetricsLog, plot_losses
 from shared.train.sources import BatchSource
 from shared.train.validation import Validator
 
@@ -51,6 +54,22 @@ class TrainResult:
     final_loss: float
     samples_per_s: float
     stopped_early: bool
+    checkpoint_failures: int  # checkpoint writes that failed (logged); LATEST stayed at the previous one
+    final_saved: bool  # the last step reached a checkpoint (always True on ranks that write none)
+
+
+class RunExistsError(ValueError):
+    """A new run was asked for in a folder that already holds one."""
+
+
+def check_new_run(run_dir: Path) -> None:
+    """Refuse a folder with checkpoints or metrics: a new run would overwrite them.
+
+    Raises:
+        RunExistsError: one line that names both ways on.
+    """
+    if (run_dir / CHECKPOINTS_DIR).exists() or (run_dir / METRICS_CSV).exists():
+        raise RunExistsError(f"{run_dir} already holds a run: pass --resume to continue it, or choose a new --out")
 
 
 class Trainer:
@@ -62,6 +81,8 @@ class Trainer:
         self.model_config = model_config
         self.source = source
         self.run_dir = Path(run_dir)
+        if not resume:
+            check_new_run(self.run_dir)
         self.dist = dist
         self.validator = validator
         self.on_checkpoint = on_checkpoint
@@ -79,6 +100,7 @@ class Trainer:
                                           weight_decay=config.optim.weight_decay)
         self.step = 0
         self.last_checkpoint: SavedCheckpoint | None = None
+        self.checkpoint_failures = 0
         self._restore(resume, init_from)
         self.ddp = self.model
         if dist.is_distributed:
@@ -154,10 +176,13 @@ class Trainer:
         bar.close()
         if self.last_checkpoint is None or self.last_checkpoint.step != self.step:
             self.checkpoint()
+        final_saved = not self.dist.is_main or (self.last_checkpoint is not None
+                                                 and self.last_checkpoint.step == self.step)
         elapsed = time.perf_counter() - run_start
         return TrainResult(step=self.step, last_checkpoint=self.last_checkpoint, final_loss=loss_value,
                            samples_per_s=total_samples / elapsed if elapsed > 0 else math.nan,
-                           stopped_early=self.step < cfg.steps)
+                           stopped_early=self.step < cfg.steps, checkpoint_failures=self.checkpoint_failures,
+                           final_saved=final_saved)
 
     def _train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         autocast = (torch.autocast("cuda", dtype=torch.bfloat16)
@@ -197,7 +222,8 @@ class Trainer:
             self.validator.log(self.run_dir, self.step, figures)
 
     def checkpoint(self) -> SavedCheckpoint | None:
-        """Rank 0 writes a checkpoint (atomically) and calls ``on_checkpoint``; other ranks return None."""
+        """Rank 0 writes a checkpoint (atomically) and calls ``on_checkpoint``; other ranks return None,
+        and so does a write that failed (logged and counted: a full disk must not end the run)."""
         if not self.dist.is_main:
             return None
         train_state = {"rng": rng_state({}),
@@ -206,8 +232,14 @@ class Trainer:
         # The crop travels with the weights: inference must sample objects exactly as training did.
         description = model_json(self.model, step=self.step, run=self.run_dir.name,
                                  crop=jsonable(self.config.sample.crop))
-        saved = save_checkpoint(self.run_dir, self.step, self.model.state_dict(), description,
-                                self.optimizer, train_state, keep_last=self.config.keep_last)
+        try:
+            saved = save_checkpoint(self.run_dir, self.step, self.model.state_dict(), description,
+                                    self.optimizer, train_state, keep_last=self.config.keep_last)
+        except OSError as e:
+            self.checkpoint_failures += 1
+            log.error("checkpoint of step %d not written (%s); %d failed so far; training goes on, LATEST stays %s",
+                      self.step, e, self.checkpoint_failures, latest_checkpoint(self.run_dir))
+            return None
         self.last_checkpoint = saved
         if self.metrics is not None:
             plot_losses(self.run_dir, self.metrics.read())

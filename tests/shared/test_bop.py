@@ -11,7 +11,7 @@ from PIL import Image
 from shared.bop import BopReader, ObjectMapping, layout, load_category_map, read_bop_frames
 from shared.bop.dataset import write_dataset
 from shared.bop.files import write_json_atomic, write_png_atomic
-from shared.bop.writer import BopWriter, DatasetMismatchError
+from shared.bop.writer import DATASET_MARKER, BopWriter, DatasetFolderError, DatasetMismatchError
 from shared.categories import CATEGORIES
 from shared.geometry import box_corners_cam, quaternion_xyzw_to_matrix
 from shared.messages import REAL275_INTRINSICS
@@ -144,6 +144,18 @@ def test_other_settings_into_the_same_split_are_refused(tmp_path):
     with pytest.raises(DatasetMismatchError, match="seed"):
         BopWriter(tmp_path, "train", {"seed": 2, "categories": ["mug"]}, INTR)
     BopWriter(tmp_path, "test", {"seed": 2, "categories": ["mug"]}, INTR)  # another split is independent
+
+
+def test_the_writer_works_only_in_a_folder_of_its_own(tmp_path):
+    foreign = tmp_path / "foreign"
+    (foreign / "test" / "000000").mkdir(parents=True)  # what a resume would delete as an incomplete scene
+    with pytest.raises(DatasetFolderError, match="not a dataset written by fsnet"):
+        BopWriter(foreign, "test", GENERATION, INTR)
+    assert sorted(p.relative_to(foreign).as_posix() for p in foreign.rglob("*")) == ["test", "test/000000"]
+    ours = tmp_path / "ours"
+    BopWriter(ours, "test", GENERATION, INTR)
+    assert (ours / DATASET_MARKER).is_file()
+    BopWriter(ours, "train", GENERATION, INTR)  # its marker makes it ours: another split, or a resume
 
 
 def test_reader_finds_splits_from_the_root_or_a_split_folder(written):

@@ -4,6 +4,10 @@
 #   docker compose -f docker-compose.yml -f docker-compose.cpu.yml up  # any machine, CPU only
 #
 # Every zenoh endpoint is explicit: multicast scouting does not cross container networks.
+#
+# Model announcements are signed: compose reads the key pair from .env beside this file, made once with
+#   docker compose run --rm --no-deps infer fsnet keygen > .env      (or: fsnet keygen > .env)
+# The trainer gets the private key, the inference service the public key (docs/inference.md, Threat model).
 name: fsnet
 
 x-fsnet: &fsnet
@@ -53,6 +57,9 @@ services:
 
   train:
     <<: *fsnet
+    environment:
+      <<: *fsnet-env
+      FSNET_MODEL_SIGNING_KEY: "${FSNET_MODEL_SIGNING_KEY:?make a key pair first with fsnet keygen > .env}"
     command: ["fsnet", "train", "--preset", "paper", "--out", "/runs/compose", "--subscribe", "fsnet/frames/**",
               "--steps", "150000", "--checkpoint-every", "1000", "--resume", "--device", "cuda", "--bf16"]
     volumes:
@@ -67,6 +74,9 @@ services:
 
   infer:
     <<: *fsnet
+    environment:
+      <<: *fsnet-env
+      FSNET_MODEL_VERIFY_KEY: "${FSNET_MODEL_VERIFY_KEY:?make a key pair first with fsnet keygen > .env}"
     command: ["fsnet", "serve", "--host", "0.0.0.0", "--port", "8000", "--subscribe", "fsnet/frames/**",
               "--checkpoint", "/runs/compose"]
     ports:

@@ -6,6 +6,7 @@ zenoh endpoints must point at the router, ports and health checks must agree, im
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -123,6 +124,16 @@ def test_ports_and_health_checks_agree():
     assert serve.params["subscribe"] == "fsnet/frames/**"
 
 
+def test_model_announcements_are_signed_with_keys_from_the_env_file():
+    services = COMPOSE["services"]
+    assert services["train"]["environment"]["FSNET_MODEL_SIGNING_KEY"].startswith("${FSNET_MODEL_SIGNING_KEY:?")
+    assert services["infer"]["environment"]["FSNET_MODEL_VERIFY_KEY"].startswith("${FSNET_MODEL_VERIFY_KEY:?")
+    assert "allow-unsigned-models" not in " ".join(services["infer"]["command"])
+    for name in FSNET_SERVICES:  # the private key reaches the trainer alone
+        if name != "train":
+            assert "FSNET_MODEL_SIGNING_KEY" not in services[name]["environment"]
+
+
 def test_dockerfile_is_non_root_and_installs_from_pyproject():
     text = (ROOT / "docker" / "Dockerfile").read_text()
     assert "USER fsnet" in text and "pyproject.toml" in text and "torch==${TORCH_VERSION}" in text
@@ -132,7 +143,12 @@ def test_dockerfile_is_non_root_and_installs_from_pyproject():
 @pytest.mark.skipif(shutil.which("docker") is None or subprocess.run(
     ["docker", "compose", "version"], capture_output=True).returncode != 0, reason="docker compose is not installed")
 def test_docker_compose_config_passes():
+    from shared.security import generate_keypair
+
+    signing, verify = generate_keypair()
+    env = {**os.environ, "FSNET_MODEL_SIGNING_KEY": signing.to_base64(), "FSNET_MODEL_VERIFY_KEY": verify.to_base64()}
     for files in (["docker-compose.yml"], ["docker-compose.yml", "docker-compose.cpu.yml"]):
         args = [a for f in files for a in ("-f", f)]
-        out = subprocess.run(["docker", "compose", *args, "config", "-q"], cwd=ROOT, capture_output=True, text=True)
+        out = subprocess.run(["docker", "compose", *args, "config", "-q"], cwd=ROOT, capture_output=True, text=True,
+                             env=env)
         assert out.returncode == 0, out.stderr

@@ -215,6 +215,8 @@ def _train(settings: ExperimentSettings, spec: RunSpec, device: str, stop: threa
     if result.stopped_early:
         log.info("%s: stopped at step %d (checkpointed); rerun to resume", spec.name, result.step)
         return None
+    if not result.final_saved:  # a failed last write: an older checkpoint must not pass for the final one
+        raise RuntimeError(f"{spec.name}: the checkpoint of step {result.step} could not be written")
     return result.last_checkpoint.path
 
 

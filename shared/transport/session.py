@@ -20,19 +20,25 @@ LOOPBACK_LISTEN = ["tcp/127.0.0.1:0"]
 def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
     """A zenoh Config from settings: optional file first, then mode, endpoints and scouting.
 
-    Listen endpoints come from the settings, else from the config file, else :data:`LOOPBACK_LISTEN`
-    (clients do not listen).
+    What the config file sets (a value other than zenoh's default) stays unless a setting names it; listen
+    endpoints come from the settings, else the file, else :data:`LOOPBACK_LISTEN` (clients do not listen).
     """
     config = zenoh.Config.from_file(str(settings.zenoh_config)) if settings.zenoh_config else zenoh.Config()
-    config.insert_json5("mode", json.dumps(settings.zenoh_mode))
+    defaults = zenoh.Config()
+
+    def keep_file(field: str, key: str) -> bool:
+        return field not in settings.model_fields_set and config.get_json(key) != defaults.get_json(key)
+
+    if not keep_file("zenoh_mode", "mode"):
+        config.insert_json5("mode", json.dumps(settings.zenoh_mode))
     if settings.zenoh_connect:
         config.insert_json5("connect/endpoints", json.dumps(settings.zenoh_connect))
     if settings.zenoh_listen:
         config.insert_json5("listen/endpoints", json.dumps(settings.zenoh_listen))
-    elif settings.zenoh_mode != "client" and (
-            config.get_json("listen/endpoints") == zenoh.Config().get_json("listen/endpoints")):
+    elif json.loads(config.get_json("mode")) != "client" and not keep_file("zenoh_listen", "listen/endpoints"):
         config.insert_json5("listen/endpoints", json.dumps(LOOPBACK_LISTEN))
-    config.insert_json5("scouting/multicast/enabled", json.dumps(settings.zenoh_multicast_scouting))
+    if not keep_file("zenoh_multicast_scouting", "scouting/multicast/enabled"):
+        config.insert_json5("scouting/multicast/enabled", json.dumps(settings.zenoh_multicast_scouting))
     return config
 
 

@@ -43,3 +43,22 @@ def documented_fields(section: str) -> set[str]:
 ])
 def test_every_field_is_documented(cls, section):
     assert documented_fields(section) == set(cls.model_fields)
+
+
+def test_the_zenoh_security_examples_are_valid_zenoh_configs():
+    import zenoh
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "scaling.md").read_text()
+    section = text[text.index("## Securing zenoh between hosts"):text.index("## Multi-GPU")]
+    blocks = re.findall(r"```json5\n(.*?)```", section, re.S)
+    assert len(blocks) == 2
+    router, client = (zenoh.Config.from_json5(b) for b in blocks)
+    assert json_of(router, "access_control/enabled") is True
+    assert json_of(router, "transport/link/tls/enable_mtls") is True
+    assert json_of(client, "transport/auth/usrpwd/user") == "train"
+
+
+def json_of(config, key: str):
+    import json
+
+    return json.loads(config.get_json(key))

@@ -136,3 +136,24 @@ def test_port_in_use_is_a_clear_error(free_port):
     with open_session(ZenohSettings(zenoh_listen=[endpoint])):
         with pytest.raises(RuntimeError, match=endpoint.replace(".", r"\.")):
             open_session(ZenohSettings(zenoh_listen=[endpoint]))
+
+
+def test_zenoh_config_file_values_stay_unless_a_setting_names_them(tmp_path):
+    import json
+
+    from shared.settings import load_settings
+    from shared.transport.session import LOOPBACK_LISTEN, zenoh_config
+
+    path = tmp_path / "zenoh.json5"
+    path.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.2:7999"] } }')
+
+    def read(config, key):
+        return json.loads(config.get_json(key))
+
+    from_file = zenoh_config(load_settings(ZenohSettings, zenoh_config=path))
+    assert read(from_file, "mode") == "router" and read(from_file, "listen/endpoints") == ["tcp/127.0.0.2:7999"]
+    assert read(from_file, "scouting/multicast/enabled") is False  # the project's default, not zenoh's
+    flags = zenoh_config(load_settings(ZenohSettings, zenoh_config=path, zenoh_mode="peer",
+                                       zenoh_listen=["tcp/127.0.0.1:7000"]))
+    assert read(flags, "mode") == "peer" and read(flags, "listen/endpoints") == ["tcp/127.0.0.1:7000"]
+    assert read(zenoh_config(ZenohSettings()), "listen/endpoints") == LOOPBACK_LISTEN

@@ -57,7 +57,7 @@ __all__ = [
     "InferenceError", "InferenceFailed", "InferenceMetrics", "InvalidInput", "LoadEvent", "MicroBatcher",
     "ModelFactory", "ModelIdentity", "ModelInfo", "ModelLoadError", "ModelRegistry", "NotReady", "Overloaded",
     "PayloadTooLarge", "PoseModel", "PosePublisher", "PoseTable", "Prediction", "Problem", "TorchPoseModel",
-    "Unauthorized", "UnsupportedMediaType", "decode_frame_objects", "decode_multipart", "decode_request", "default_checkpoint",
-    "fetch_announced_model", "fsnet_factory", "load_checkpoint_model", "parse_estimate_meta",
+    "Unauthorized", "UnsupportedMediaType", "decode_frame_objects", "decode_multipart", "decode_request",
+    "default_checkpoint", "fetch_announced_model", "fsnet_factory", "load_checkpoint_model", "parse_estimate_meta",
     "parse_estimate_request", "resolve_checkpoint",
 ]

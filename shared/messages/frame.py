@@ -49,7 +49,8 @@ class ObjectAnnotation(Message):
 
     instance_id: int = Field(ge=1, le=65535, description="value of this object's pixels in ``mask``")
     category: Category
-    mesh_id: str = Field(min_length=1, max_length=256, description="identifier of the mesh, e.g. 'procedural/mug/000123'")
+    mesh_id: str = Field(min_length=1, max_length=256,
+                         description="identifier of the mesh, e.g. 'procedural/mug/000123'")
     rotation: Matrix3 = Field(
         description="R_cam_from_obj, row-major 3x3; columns are the object axes in the camera frame")
     translation_m: Vec3 = Field(

@@ -46,11 +46,18 @@ def serve(
         "--allow-unsigned-models", show_default=False,
         help="DEVELOPMENT ONLY: load unsigned model announcements [FSNET_ALLOW_UNSIGNED_MODELS]")] = None,
     max_objects: Annotated[int | None, _opt("most objects per request or frame [FSNET_MAX_OBJECTS; 64]")] = None,
+    http_header_timeout_s: Annotated[float | None, _opt("seconds for a request head to arrive, closed after "
+                                                        "[FSNET_HTTP_HEADER_TIMEOUT_S; 10]")] = None,
+    http_body_timeout_s: Annotated[float | None, _opt("seconds for a request body to arrive, 408 after "
+                                                      "[FSNET_HTTP_BODY_TIMEOUT_S; 30]")] = None,
+    http_max_connections: Annotated[int | None, _opt("most open connections, 503 above "
+                                                     "[FSNET_HTTP_MAX_CONNECTIONS; 256]")] = None,
+    max_image_pixels: Annotated[int | None, _opt("most pixels per image, 413 above "
+                                                 "[FSNET_MAX_IMAGE_PIXELS; 4096x4096]")] = None,
 ) -> None:
     """Serve POST /estimate over HTTP and stream poses over zenoh. FSNET_API_KEY requires a bearer key."""
-    import uvicorn
-
     from services.infer.app import create_app
+    from services.infer.server import run_server
     from services.infer.service import InferenceService
     from services.infer.settings import InferSettings
 
@@ -59,6 +66,8 @@ def serve(
         max_wait_ms=max_wait_ms, max_queue=max_queue, deadline_ms=deadline_ms, max_body_mb=max_body_mb,
         model_name=model_name, watch=watch, torch_threads=torch_threads, model_verify_key=model_verify_key,
         allow_unsigned_models=allow_unsigned_models, max_objects=max_objects,
+        http_header_timeout_s=http_header_timeout_s, http_body_timeout_s=http_body_timeout_s,
+        http_max_connections=http_max_connections, max_image_pixels=max_image_pixels,
         **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
     service = InferenceService(settings)
     try:
@@ -66,8 +75,9 @@ def serve(
     except RuntimeError as e:
         raise fail(str(e)) from None
     try:
-        uvicorn.run(create_app(service), host=settings.host, port=settings.port, log_level="info",
-                    access_log=False)
+        run_server(create_app(service), settings)
+    except RuntimeError as e:
+        raise fail(str(e)) from None
     finally:
         service.close()
 

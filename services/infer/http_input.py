@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 
 from fastapi import Request
 from starlette.datastructures import UploadFile
@@ -16,6 +17,8 @@ from shared.inference import (
     parse_estimate_meta,
     parse_estimate_request,
 )
+from shared.inference.images import check_pixel_budget
+from shared.messages import Intrinsics
 
 JSON = "application/json"
 MULTIPART = "multipart/form-data"
@@ -32,7 +35,8 @@ async def read_estimate_input(request: Request) -> DecodedFrame:
     media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if media_type == JSON:
         body = await request.body()
-        return await asyncio.to_thread(lambda: decode_request(parse_estimate_request(body, _max_objects(request))))
+        parsed = await asyncio.to_thread(parse_estimate_request, body, _max_objects(request))
+        return await _decode(request, parsed.intrinsics, lambda: decode_request(parsed))
     if media_type == MULTIPART:
         return await _read_multipart(request)
     raise UnsupportedMediaType(f"content type {media_type or '(none)'!r} is not {JSON!r} or {MULTIPART!r}")
@@ -51,6 +55,9 @@ async def _read_multipart(request: Request) -> DecodedFrame:
         unknown = set(form.keys()) - _PARTS
         if unknown:
             raise InvalidInput(f"unknown multipart parts {sorted(unknown)}; expected meta, depth and optional rgb")
+        for name in sorted(_PARTS):
+            if (count := len(form.getlist(name))) > 1:
+                raise InvalidInput(f"the multipart part {name!r} appears {count} times; send each part once")
         meta = await _part_bytes(form.get("meta"))
         if meta is None:
             raise InvalidInput("the multipart request needs a meta part (the request JSON without images)")
@@ -60,5 +67,21 @@ async def _read_multipart(request: Request) -> DecodedFrame:
         if not isinstance(depth_part, UploadFile) or not isinstance(rgb_part, UploadFile | None):
             raise InvalidInput("depth (and rgb, if given) must be file parts with the raw image bytes")
         depth, rgb = await _part_bytes(depth_part), await _part_bytes(rgb_part)
-    max_objects = _max_objects(request)
-    return await asyncio.to_thread(lambda: decode_multipart(parse_estimate_meta(meta, max_objects), depth, rgb))
+    parsed = await asyncio.to_thread(parse_estimate_meta, meta, _max_objects(request))
+    return await _decode(request, parsed.intrinsics, lambda: decode_multipart(parsed, depth, rgb))
+
+
+async def _decode(request: Request, intrinsics: Intrinsics, decode: Callable[[], DecodedFrame]) -> DecodedFrame:
+    """Decode off the event loop within the server's image budget: the pixels of each image, refused
+    before any decoding, and how many requests decode at once (the others wait their turn)."""
+    check_pixel_budget(intrinsics.width, intrinsics.height, request.app.state.service.settings.max_image_pixels)
+    async with _decode_slots(request):
+        return await asyncio.to_thread(decode)
+
+
+def _decode_slots(request: Request) -> asyncio.Semaphore:
+    """The app's semaphore of FSNET_MAX_CONCURRENT_DECODES, made on first use (in the loop that serves it)."""
+    state = request.app.state
+    if getattr(state, "decode_slots", None) is None:
+        state.decode_slots = asyncio.Semaphore(state.service.settings.max_concurrent_decodes)
+    return state.decode_slots

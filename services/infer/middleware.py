@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 import time
 
+from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from shared.inference import InferenceMetrics, PayloadTooLarge
+
+log = logging.getLogger(__name__)
 
 
 class BodyLimitMiddleware:
@@ -57,7 +61,12 @@ def _counting(receive: Receive, limit: int) -> Receive:
 
 
 class MetricsMiddleware:
-    """Latency per route template and responses per status (unknown paths share one label)."""
+    """Latency per route template and responses per status (unknown paths share one label).
+
+    A request whose connection closed while the app read its body (the client went away, or its
+    body timed out) counts as status ``disconnected``: nobody is left to answer, so it ends here
+    without a response or a traceback.
+    """
 
     def __init__(self, app: ASGIApp, metrics: InferenceMetrics):
         self.app = app
@@ -67,7 +76,7 @@ class MetricsMiddleware:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         started = time.perf_counter()
-        status = 500
+        status: int | str = 500
 
         async def send_status(message: Message) -> None:
             nonlocal status
@@ -77,6 +86,9 @@ class MetricsMiddleware:
 
         try:
             await self.app(scope, receive, send_status)
+        except ClientDisconnect:
+            status = "disconnected"
+            log.debug("%s %s: the connection closed before the request body arrived", scope["method"], scope["path"])
         finally:
             route = getattr(scope.get("route"), "path", "unmatched")
             self.metrics.request_seconds.labels(route=route, method=scope["method"]).observe(

@@ -71,7 +71,9 @@ def problem_responses(*statuses: int) -> dict[int | str, dict]:
 
 
 _DESCRIPTIONS = {
-    400: "undecodable body, base64 or image", 401: "missing or wrong API key", 413: "body over the limit",
+    400: "undecodable body, base64 or image", 401: "missing or wrong API key",
+    408: "the body did not arrive within FSNET_HTTP_BODY_TIMEOUT_S",
+    413: "body over the limit, or images over the pixel budget (FSNET_MAX_IMAGE_PIXELS)",
     415: "content type other than application/json or multipart/form-data",
     422: "malformed fields, unknown category, image size not matching the intrinsics, no detections",
     503: "no model loaded, or the inference queue is full (see Retry-After)", 504: "deadline exceeded",

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pydantic import Field, SecretStr, field_validator
 
-from shared.messages.common import MAX_OBJECTS
+from shared.messages.common import MAX_IMAGE_SIDE, MAX_OBJECTS
 from shared.messages.keys import MODELS_ALL, check_key_chunk, models_key
 from shared.security import VerifyKey
 from shared.transport import ZenohSettings
@@ -34,6 +34,24 @@ class InferSettings(ZenohSettings):
     max_queue: int = Field(default=64, ge=1, le=100_000, description="requests waiting before 503")
     deadline_ms: float = Field(default=5000, gt=0, le=600_000, description="per-request deadline (504 after)")
     max_body_mb: float = Field(default=32, gt=0, le=1024, description="largest request body (413 above)")
+    http_header_timeout_s: float = Field(default=10, gt=0, le=600, description=(
+        "a connection's request head must arrive within this of its opening or of its previous response, "
+        "else the connection is closed (slow or idle clients cannot hold connections)"))
+    http_body_timeout_s: float = Field(default=30, gt=0, le=3600, description=(
+        "a request body must arrive within this of its head, else 408 (a trickling body cannot hold a "
+        "connection)"))
+    http_keep_alive_s: float = Field(default=5, gt=0, le=600, description=(
+        "an idle connection is closed this long after its last response"))
+    http_max_connections: int = Field(default=256, ge=1, le=65_536, description=(
+        "most open connections and requests in progress, 503 from uvicorn above (keep it below the "
+        "process's limit of open files)"))
+    max_image_pixels: int = Field(default=4096 * 4096, ge=1, le=MAX_IMAGE_SIDE**2, description=(
+        "most pixels per image (the intrinsics' width x height, which every image must match), 413 above, "
+        "before any decoding; decoding costs about 8 bytes per pixel at its peak. The default fits "
+        "4096x3072 (Azure Kinect colour), 4K UHD and 1920x1200 cameras"))
+    max_concurrent_decodes: int = Field(default=4, ge=1, le=256, description=(
+        "most requests decoding their images at once (the others wait): decoding memory stays under about "
+        "this x 8 bytes x max_image_pixels"))
     subscribe: str | None = Field(default=None, description="frames key expression to estimate, e.g. fsnet/frames/**")
     stream_buffer: int = Field(default=2, ge=1, le=1000, description="frames kept waiting; older ones are dropped")
     model_name: str = Field(default="*", description="announcements to follow: a model name, or * for any")

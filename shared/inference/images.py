@@ -3,7 +3,8 @@
 Every failure becomes a :class:`BadInput` (400: the bytes are not what they claim to be) or an
 :class:`InvalidInput` (422: a valid image of the wrong kind or size). The image size is checked
 against the intrinsics from the header, before any pixel is decompressed, so a small file
-claiming a huge image costs nothing.
+claiming a huge image costs nothing; the intrinsics themselves are held to the server's pixel
+budget (:func:`check_pixel_budget`, 413) before any decoding.
 """
 
 from __future__ import annotations
@@ -16,10 +17,22 @@ import warnings
 import numpy as np
 from PIL import Image
 
-from shared.inference.errors import BadInput, InvalidInput
+from shared.inference.errors import BadInput, InvalidInput, PayloadTooLarge
 
 _DEPTH_MODES = frozenset({"I;16", "I;16B", "I;16L", "I"})  # Pillow's names for 16-bit greyscale PNGs
 _RGB_MODES = frozenset({"RGB", "RGBA", "L", "LA", "P"})
+
+
+class ImageTooLarge(PayloadTooLarge):
+    slug, title = "image-too-large", "Image over the pixel budget"
+
+
+def check_pixel_budget(width: int, height: int, max_pixels: int) -> None:
+    """413 for an image of more than ``max_pixels`` (FSNET_MAX_IMAGE_PIXELS), before any decoding."""
+    if width * height > max_pixels:
+        raise ImageTooLarge(
+            f"the images are {width}x{height} = {width * height} pixels; this server decodes at most {max_pixels} "
+            "pixels per image (FSNET_MAX_IMAGE_PIXELS)")
 
 
 def b64decode(text: str, what: str) -> bytes:
@@ -70,10 +83,19 @@ def check_color_image(data: bytes, width: int, height: int) -> None:
     image = _open(data, "rgb", width, height)
     if image.format not in ("PNG", "JPEG") or image.mode not in _RGB_MODES:
         raise InvalidInput(f"rgb must be an 8-bit PNG or JPEG, got a {image.format} image in mode {image.mode}")
+    if image.format == "PNG" and (bits := _png_bit_depth(data)) > 8:  # Pillow opens 16-bit colour as RGB/RGBA
+        raise InvalidInput(f"rgb must be an 8-bit PNG or JPEG, got a PNG with {bits} bits per channel")
     try:
         image.load()
     except Exception as e:
         raise BadInput(f"rgb image data is corrupt ({type(e).__name__}: {e})") from None
+
+
+def _png_bit_depth(data: bytes) -> int:
+    """Bits per channel from the IHDR chunk, which the PNG standard puts first (byte 24 of the file)."""
+    if data[12:16] != b"IHDR":
+        raise InvalidInput("rgb is not a standard PNG: its first chunk is not IHDR")
+    return data[24]
 
 
 def encode_depth_png(depth_m: np.ndarray, scale_m: float = 0.001) -> bytes:

@@ -5,13 +5,22 @@ from __future__ import annotations
 import base64
 import io
 import json
+import struct
+import zlib
 
 import numpy as np
 import pytest
 from PIL import Image
 
 from shared.inference import BadInput, InvalidInput, decode_frame_objects, parse_estimate_meta, parse_estimate_request
-from shared.inference.images import b64decode, check_color_image, decode_depth_png, encode_depth_png
+from shared.inference.images import (
+    ImageTooLarge,
+    b64decode,
+    check_color_image,
+    check_pixel_budget,
+    decode_depth_png,
+    encode_depth_png,
+)
 from shared.inference.inputs import NO_DETECTIONS, decode_request
 from shared.messages import REAL275_INTRINSICS, FrameMeta, ObjectAnnotation, make_frame
 
@@ -59,6 +68,43 @@ def test_color_images():
         check_color_image(png(rgb, "BMP"), W, H)
     with pytest.raises(InvalidInput, match="intrinsics"):
         check_color_image(png(np.zeros((H + 2, W, 3), np.uint8)), W, H)
+
+
+def png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
+def raw_png(width: int, height: int, bit_depth: int, color_type: int, first_chunk: bytes = b"") -> bytes:
+    """A valid all-zero PNG written row by row (no full-size array in memory, whatever it declares),
+    in any bit depth (Pillow writes no 16-bit colour PNG); ``first_chunk`` goes before IHDR."""
+    channels = {0: 1, 2: 3, 6: 4}[color_type]
+    row = b"\x00" * (1 + width * channels * bit_depth // 8)
+    compressor, idat = zlib.compressobj(9), []
+    for _ in range(height):
+        idat.append(compressor.compress(row))
+    idat.append(compressor.flush())
+    ihdr = struct.pack(">IIBBBBB", width, height, bit_depth, color_type, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + first_chunk + png_chunk(b"IHDR", ihdr) + png_chunk(b"IDAT", b"".join(idat))
+            + png_chunk(b"IEND", b""))
+
+
+@pytest.mark.parametrize("data, text", [
+    (png(np.zeros((H, W), np.uint16)), "mode I;16"),
+    (raw_png(W, H, 16, 2), "PNG with 16 bits per channel"),
+    (raw_png(W, H, 16, 6), "PNG with 16 bits per channel"),
+    (raw_png(W, H, 8, 2, first_chunk=png_chunk(b"tEXt", b"a\x00b")), "first chunk is not IHDR"),
+])
+def test_colour_images_have_8_bits_per_channel(data, text):
+    check_color_image(raw_png(W, H, 8, 2), W, H)
+    with pytest.raises(InvalidInput, match=text):
+        check_color_image(data, W, H)
+
+
+def test_the_pixel_budget_is_checked_on_the_size_alone():
+    check_pixel_budget(4096, 4096, 4096 * 4096)
+    with pytest.raises(ImageTooLarge, match="8192x8192 = 67108864 pixels; .* at most 16777216 .*MAX_IMAGE_PIXELS"):
+        check_pixel_budget(8192, 8192, 4096 * 4096)
+    assert ImageTooLarge.status == 413
 
 
 def test_base64_is_strict_but_allows_line_breaks():

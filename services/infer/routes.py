@@ -42,7 +42,7 @@ ESTIMATE_BODY = {"requestBody": {"required": True, "content": {
 
 
 @router.post("/estimate", response_model=PoseEstimate, dependencies=[Depends(require_api_key)],
-             responses=problem_responses(400, 401, 413, 415, 422, 503, 504), openapi_extra=ESTIMATE_BODY)
+             responses=problem_responses(400, 401, 408, 413, 415, 422, 503, 504), openapi_extra=ESTIMATE_BODY)
 async def estimate(request: Request, service: ServiceDep) -> Response:
     """Estimate the 6D pose and size of every detection in an RGB-D frame (JSON or multipart)."""
     started = time.monotonic()

@@ -60,7 +60,8 @@ class InferenceService:
         self.publisher = PosePublisher(self.session, self.metrics)
         self.estimator = Estimator(self.registry, self.batcher, self._crop, self.metrics, s.deadline_ms / 1e3,
                                    publish=self.publisher.publish, seed=s.seed)
-        self.queryable = EstimateQueryable(self.session, self.estimator, self.metrics, s.api_key, s.max_objects)
+        self.queryable = EstimateQueryable(self.session, self.estimator, self.metrics, s.api_key, s.max_objects,
+                                           s.max_image_pixels)
         self.reloader = AnnouncementReloader(self.session, s.announcements_key, self.registry, self._factory,
                                              self.metrics, s.verify_key, s.allow_unsigned_models)
         self.watcher = CheckpointWatcher(self.checkpoint_path, self.registry, self._factory, s.watch_interval_s,

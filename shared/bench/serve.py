@@ -17,6 +17,8 @@ import subprocess
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import httpx
 import numpy as np
@@ -150,13 +152,9 @@ def _measure(url: str, requests: int, clients: int) -> dict[str, float | int | s
     return figures
 
 
-def run_serve_bench(server_command: list[str] | None = None, url: str | None = None, requests: int = 200,
-                    clients: int = 8, ready_timeout_s: float = 180.0) -> dict[str, float | int | str]:
-    """Start ``server_command`` (given ``--port``, an isolated zenoh session) or use ``url``; return the figures."""
-    if url is not None:
-        return _measure(url, requests, clients)
-    if server_command is None:
-        raise ValueError("give server_command or url")
+@contextmanager
+def serving(server_command: list[str], ready_timeout_s: float = 180.0) -> Iterator[str]:
+    """Run ``server_command`` (given ``--port`` and an isolated zenoh session) until it is ready; yield its URL."""
     port = free_tcp_port()
     command = server_command + ["--port", str(port), "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"]
     log = tempfile.TemporaryFile()  # a file, not a pipe: nobody drains a pipe while the server runs
@@ -169,7 +167,7 @@ def run_serve_bench(server_command: list[str] | None = None, url: str | None = N
             except RuntimeError as e:
                 log.seek(0)
                 raise RuntimeError(f"{e}\n{log.read()[-2000:].decode(errors='replace')}") from None
-        return _measure(url, requests, clients)
+        yield url
     finally:
         log.close()
         if process.poll() is None:
@@ -178,3 +176,14 @@ def run_serve_bench(server_command: list[str] | None = None, url: str | None = N
                 process.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 process.kill()
+
+
+def run_serve_bench(server_command: list[str] | None = None, url: str | None = None, requests: int = 200,
+                    clients: int = 8, ready_timeout_s: float = 180.0) -> dict[str, float | int | str]:
+    """Start ``server_command`` (given ``--port``, an isolated zenoh session) or use ``url``; return the figures."""
+    if url is not None:
+        return _measure(url, requests, clients)
+    if server_command is None:
+        raise ValueError("give server_command or url")
+    with serving(server_command, ready_timeout_s) as started:
+        return _measure(started, requests, clients)

@@ -2,9 +2,10 @@
 
 The query payload is an :class:`EstimateRequest` as JSON; the reply is the :class:`PoseEstimate`
 JSON (the bytes an HTTP client would get), or ``reply_err`` with the RFC 9457 problem as JSON.
-The zenoh callback only hands the query to a small thread pool (callbacks must not block), which
-answers after the estimate; at most ``max_pending`` queries wait, beyond that they get a 503
-problem at once.
+The same limits apply as over HTTP: at most ``max_objects`` detections and ``max_image_pixels``
+pixels per image, checked before any image is decoded. The zenoh callback only hands the query to
+a small thread pool (callbacks must not block), which answers after the estimate; at most
+``max_pending`` queries wait, beyond that they get a 503 problem at once.
 
 Where ``FSNET_API_KEY`` is set, a query must carry ``Bearer <key>`` as its attachment (the same check
 as HTTP's ``Authorization`` header), else it gets a 401 problem before its payload is read. Every
@@ -24,6 +25,7 @@ from pydantic import SecretStr
 
 from shared.inference.errors import BadInput, InferenceError, Overloaded, Unauthorized
 from shared.inference.estimator import Estimator
+from shared.inference.images import check_pixel_budget
 from shared.inference.inputs import decode_request, parse_estimate_request
 from shared.inference.metrics import InferenceMetrics
 from shared.messages.keys import ESTIMATE
@@ -34,10 +36,11 @@ log = logging.getLogger(__name__)
 
 class EstimateQueryable:
     def __init__(self, session: zenoh.Session, estimator: Estimator, metrics: InferenceMetrics,
-                 api_key: SecretStr | None = None, max_objects: int | None = None, workers: int = 2,
-                 max_pending: int = 16):
+                 api_key: SecretStr | None = None, max_objects: int | None = None,
+                 max_image_pixels: int | None = None, workers: int = 2, max_pending: int = 16):
         self._estimator = estimator
         self._max_objects = max_objects
+        self._max_image_pixels = max_image_pixels
         self._metrics = metrics
         self._api_key = api_key
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="fsnet-estimate-query")
@@ -62,6 +65,8 @@ class EstimateQueryable:
             if query.payload is None:
                 raise BadInput("the query has no payload; send an EstimateRequest as JSON")
             request = parse_estimate_request(query.payload.to_bytes(), self._max_objects)
+            if self._max_image_pixels is not None:  # before any image is decoded, as over HTTP
+                check_pixel_budget(request.intrinsics.width, request.intrinsics.height, self._max_image_pixels)
             _, payload = self._estimator.estimate(decode_request(request))
             query.reply(ESTIMATE, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
             query.drop()

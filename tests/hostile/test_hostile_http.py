@@ -11,51 +11,23 @@ import socket
 import statistics
 import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 import httpx
 import pytest
-import uvicorn
 
-from services.infer.app import create_app
-from services.infer.server import server_config
-from services.infer.service import InferenceService
-from services.infer.settings import InferSettings
 from shared.inference import PROBLEM_JSON, inputs
-from tests.services.test_infer_support import Running, infer_settings, multipart_parts, request_dict
+from tests.services.test_infer_support import Running, infer_settings, multipart_parts, request_dict, running_server
 from tests.shared.test_inference_inputs import raw_png
-from tests.shared.test_inference_support import tiny_factory, wait_for, write_checkpoint
+from tests.shared.test_inference_support import wait_for, write_checkpoint
 
 TIMEOUT_S = 0.5  # head and body deadlines of the test server
-
-
-@contextmanager
-def serving(settings: InferSettings) -> Iterator[Running]:
-    """The tiny model behind the server configuration of ``fsnet serve``, in a thread."""
-    service = InferenceService(settings, tiny_factory)
-    service.start()
-    server = uvicorn.Server(server_config(create_app(service), settings, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    try:
-        deadline = time.monotonic() + 20
-        while not server.started:
-            assert time.monotonic() < deadline and thread.is_alive(), "uvicorn did not start"
-            time.sleep(0.02)
-        assert service.registry.wait_idle(30) and service.registry.current is not None, service.registry.last_event
-        yield Running(f"http://{settings.host}:{settings.port}", settings.zenoh_listen[0], service)
-    finally:
-        server.should_exit = True
-        thread.join(timeout=20)
-        service.close()
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("hostile-http")
     write_checkpoint(tmp / "runs" / "r", 1, seed=0)
-    with serving(infer_settings(tmp, http_header_timeout_s=TIMEOUT_S, http_body_timeout_s=TIMEOUT_S)) as running:
+    with running_server(infer_settings(tmp, http_header_timeout_s=TIMEOUT_S, http_body_timeout_s=TIMEOUT_S)) as running:
         yield running
 
 
@@ -167,7 +139,8 @@ def test_honest_requests_keep_their_latency_while_100_connections_are_half_open(
     header_timeout_s = 6.0  # long enough to measure while all 100 are open
     write_checkpoint(tmp_path / "runs" / "r", 1, seed=0)
     body = json.dumps(request_dict(2)).encode()
-    with serving(infer_settings(tmp_path, http_header_timeout_s=header_timeout_s)) as server, server.client() as c:
+    settings = infer_settings(tmp_path, http_header_timeout_s=header_timeout_s)
+    with running_server(settings) as server, server.client() as c:
 
         def p50_ms(n: int = 25) -> float:
             times = []
@@ -203,7 +176,7 @@ def test_connections_over_the_limit_get_503_and_idle_ones_close_after_the_keep_a
     kept-alive connection closes after FSNET_HTTP_KEEP_ALIVE_S, well before the head deadline."""
     write_checkpoint(tmp_path / "runs" / "r", 1, seed=0)
     settings = infer_settings(tmp_path, http_max_connections=3, http_keep_alive_s=0.3, http_header_timeout_s=5)
-    with serving(settings) as server:
+    with running_server(settings) as server:
         with connect(server) as sock:
             sock.sendall(b"GET /v2/health/live HTTP/1.1\r\nHost: x\r\n\r\n")
             assert sock.recv(65536).startswith(b"HTTP/1.1 200")
@@ -282,7 +255,7 @@ def test_decoding_waits_for_a_free_slot(tmp_path, monkeypatch):
     arriving together cannot sum their decoding memory without bound; the others still get answers."""
     write_checkpoint(tmp_path / "runs" / "r", 1, seed=0)
     settings = infer_settings(tmp_path, max_concurrent_decodes=1)
-    with serving(settings) as server:
+    with running_server(settings) as server:
         side = 2048
         body = request_dict(1)
         body["intrinsics"].update(width=side, height=side, cx=side / 2, cy=side / 2)

@@ -140,8 +140,8 @@ def test_announcements_cannot_name_another_weights_key(served):
 
 
 def test_the_queryable_requires_the_api_key_and_error_replies_end_the_query(served):
-    """Findings 3 and 8: the queryable ignored FSNET_API_KEY, and an error reply was not final, so the
-    querier waited for its whole timeout."""
+    """Findings 3, 5 and 8: the queryable ignored FSNET_API_KEY, an error reply was not final, so the
+    querier waited for its whole timeout, and the pixel budget did not apply to queries."""
     body = json.dumps(request_dict(1))
     with client_session(served.zenoh_endpoint) as session:
         wait_for(lambda: any(True for _ in session.get(ESTIMATE, payload=b"{", timeout=2)), what="the queryable")
@@ -155,6 +155,10 @@ def test_the_queryable_requires_the_api_key_and_error_replies_end_the_query(serv
         assert json.loads(reply.err.payload.to_bytes())["status"] == 400 and time.monotonic() - started < 5
         (reply,) = list(session.get(ESTIMATE, payload=body, attachment=b"Bearer s3cret", timeout=30))
         assert reply.ok is not None and json.loads(reply.ok.payload.to_bytes())["objects"][0]["error"] is None
+        huge = request_dict(1)
+        huge["intrinsics"].update(width=8192, height=8192, cx=4096.0, cy=4096.0)
+        (reply,) = list(session.get(ESTIMATE, payload=json.dumps(huge), attachment=b"Bearer s3cret", timeout=30))
+        assert json.loads(reply.err.payload.to_bytes())["status"] == 413  # the pixel budget, as over HTTP
 
 
 def test_oversized_requests_and_frames_are_refused_before_any_work(tmp_path):

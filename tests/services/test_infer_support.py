@@ -18,6 +18,7 @@ import numpy as np
 import uvicorn
 
 from services.infer.app import create_app
+from services.infer.server import server_config
 from services.infer.service import InferenceService
 from services.infer.settings import InferSettings
 from shared.bench.serve import synthetic_scene
@@ -72,8 +73,7 @@ def running_server(settings: InferSettings, factory: ModelFactory = tiny_factory
                    wait_ready: bool = True) -> Iterator[Running]:
     service = InferenceService(settings, factory)
     service.start()
-    server = uvicorn.Server(uvicorn.Config(create_app(service), host=settings.host, port=settings.port,
-                                           log_level="warning", lifespan="off"))
+    server = uvicorn.Server(server_config(create_app(service), settings, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     try:

@@ -5,20 +5,34 @@ shared/train/checkpoint.py; the optimizer and train state next to them are not n
 ``--checkpoint`` may name such a directory, its ``model.safetensors``, or a run folder
 (``runs/<name>``, whose newest checkpoint is used). Without it the service takes the project's
 default model (``models/default/``), else the newest checkpoint under ``runs/``, else nothing.
+
+A checkpoint is untrusted input (announcements bring one from the network): weights over
+``MAX_WEIGHTS_BYTES`` and a ``model.json`` over :data:`MAX_MODEL_JSON_BYTES` are refused unread,
+the recorded crop is typed into a :class:`CropConfig` (a bad one refuses the model), and the
+factory checks the config against the weights before it builds anything (for FS-Net:
+shared/model/checkpoint.py).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
+import os
+import typing
 from pathlib import Path
 from typing import Any
 
 from safetensors import SafetensorError
 from safetensors.torch import load as load_safetensors
 
+from shared.data import CropConfig
 from shared.inference.model import ModelFactory, ModelIdentity, PoseModel
+from shared.messages.model import MAX_WEIGHTS_BYTES
 from shared.train.checkpoint import CHECKPOINTS_DIR, MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE, latest_checkpoint
+
+MAX_MODEL_JSON_BYTES = 1 << 20  # a model.json is about 3 KB: room for 300x that of free-form metadata
+_CROP_TYPES: dict[str, type] = typing.get_type_hints(CropConfig)
 
 
 class ModelLoadError(ValueError):
@@ -77,14 +91,23 @@ def checkpoint_version(path: Path, model_json: dict[str, Any], sha256: str) -> s
 def build_model(weights: bytes, model_json: dict[str, Any], identity: ModelIdentity,
                 factory: ModelFactory) -> PoseModel:
     """Build a model from raw safetensors bytes and its config."""
+    if len(weights) > MAX_WEIGHTS_BYTES:
+        raise ModelLoadError(f"{identity.origin}: {len(weights)} bytes of weights, over the "
+                             f"{MAX_WEIGHTS_BYTES}-byte limit")
     try:
         tensors = load_safetensors(weights)
     except (SafetensorError, ValueError) as e:
         raise ModelLoadError(f"{identity.origin}: weights are not valid safetensors ({e})") from None
-    return factory(model_json, tensors, identity)
+    try:
+        return factory(model_json, tensors, identity)
+    except ValueError as e:  # the factory refuses the config or the weights (FS-Net: ModelCheckpointError)
+        raise ModelLoadError(str(e)) from e
 
 
 def parse_model_json(text: bytes | str, origin: str) -> dict[str, Any]:
+    if len(text) > MAX_MODEL_JSON_BYTES:
+        raise ModelLoadError(f"{origin}: {MODEL_JSON} has {len(text)} bytes, over the {MAX_MODEL_JSON_BYTES}-byte "
+                             f"limit")
     try:
         config = json.loads(text)
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
@@ -94,26 +117,69 @@ def parse_model_json(text: bytes | str, origin: str) -> dict[str, Any]:
     return config
 
 
-def recorded_crop(model_json: dict[str, Any], path: Path | None = None) -> dict[str, Any]:
-    """The crop parameters the model was trained with: ``model.json`` ``metadata.crop`` (it travels with
-    the weights, announcements included), else the run's ``train_state.json`` ``config.sample.crop``
-    next to the weights, else {} (the defaults)."""
-    crop = model_json.get("metadata", {}).get("crop") if isinstance(model_json.get("metadata"), dict) else None
-    if crop is None and path is not None:
+def recorded_crop(model_json: dict[str, Any], path: Path | None = None) -> CropConfig:
+    """The crop the model was trained with: ``model.json`` ``metadata.crop`` (it travels with the weights,
+    announcements included), else the run's ``train_state.json`` ``config.sample.crop`` next to the
+    weights, else the defaults. Fields it does not record take the defaults.
+
+    Raises:
+        ModelLoadError: a recorded crop that is not a valid :class:`CropConfig` (naming the field), or a
+            ``metadata`` that is not a JSON object.
+    """
+    where = MODEL_JSON if path is None else str(path / MODEL_JSON)
+    metadata = model_json.get("metadata", {})
+    if not isinstance(metadata, dict):
+        raise ModelLoadError(f"{where}: metadata must be a JSON object, got {type(metadata).__name__}")
+    if metadata.get("crop") is not None:
+        return _typed_crop(metadata["crop"], f"{where}: metadata.crop")
+    if path is not None:
         try:
             crop = json.loads((path / TRAIN_STATE).read_bytes())["config"]["sample"]["crop"]
-        except (OSError, ValueError, KeyError, TypeError):
+        except (OSError, ValueError, KeyError, TypeError):  # no (readable) train state: not needed to serve
             crop = None
-    return crop if isinstance(crop, dict) else {}
+        if crop is not None:
+            return _typed_crop(crop, f"{path / TRAIN_STATE}: config.sample.crop")
+    return CropConfig()
+
+
+def _typed_crop(crop: Any, source: str) -> CropConfig:
+    """A JSON object of :class:`CropConfig` fields as one, each of its JSON type and in its range."""
+    if not isinstance(crop, dict):
+        raise ModelLoadError(f"{source} must be a JSON object, got {type(crop).__name__}")
+    unknown = sorted(set(crop) - set(_CROP_TYPES))
+    if unknown:
+        raise ModelLoadError(f"{source}: unknown field(s) {unknown}; the fields are {sorted(_CROP_TYPES)}")
+    for name, value in crop.items():
+        kind = _CROP_TYPES[name]
+        # bool is an int in Python, but true is no point count in JSON
+        if isinstance(value, bool) or not isinstance(value, (int,) if kind is int else (int, float)) or (
+                isinstance(value, float) and not math.isfinite(value)):
+            raise ModelLoadError(f"{source}.{name} must be a finite {kind.__name__}, got {value!r:.40}")
+    try:
+        return CropConfig(**crop)
+    except ValueError as e:
+        raise ModelLoadError(f"{source}: {e}") from None
+
+
+def _read_at_most(path: Path, limit: int, what: str) -> bytes:
+    """The bytes of ``path``; one over ``limit`` bytes is refused unread (a file that grows while it is
+    read is cut at ``limit + 1`` bytes, and refused)."""
+    with path.open("rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        data = f.read(limit + 1) if size <= limit else b""
+    if max(size, len(data)) > limit:
+        raise ModelLoadError(f"{path}: {max(size, len(data))} bytes, over the {limit}-byte limit for {what}")
+    return data
 
 
 def load_checkpoint_model(path: Path, factory: ModelFactory) -> PoseModel:
     """Read, hash and build the checkpoint in directory ``path``."""
     if not _is_checkpoint(path):
         raise ModelLoadError(f"{path} is not a checkpoint (needs {MODEL_WEIGHTS} and {MODEL_JSON})")
-    weights = (path / MODEL_WEIGHTS).read_bytes()
-    model_json = parse_model_json((path / MODEL_JSON).read_bytes(), str(path))
+    weights = _read_at_most(path / MODEL_WEIGHTS, MAX_WEIGHTS_BYTES, "weights")
+    config = _read_at_most(path / MODEL_JSON, MAX_MODEL_JSON_BYTES, MODEL_JSON)
+    model_json = parse_model_json(config, str(path))
     sha256 = hashlib.sha256(weights).hexdigest()
     identity = ModelIdentity(version=checkpoint_version(path, model_json, sha256), sha256=sha256, origin=str(path),
-                             crop=recorded_crop(model_json, path))
+                             crop=recorded_crop(model_json, path), config_sha256=hashlib.sha256(config).hexdigest())
     return build_model(weights, model_json, identity, factory)

@@ -15,12 +15,15 @@ CONVENTIONS
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 import torch
+
+from shared.data import CropConfig
 
 
 @dataclass(frozen=True)
@@ -34,7 +37,13 @@ class ModelInfo:
     preset: str
     representation: str
     categories: tuple[str, ...]
-    crop: Mapping[str, Any] = field(default_factory=dict)  # crop parameters it was trained with, {} = defaults
+    # The crop the service makes the model's input with: the one it was trained with (its recorded
+    # parameters, defaults for the rest), at the network's own point count.
+    crop: CropConfig = field(default_factory=CropConfig)
+    config_sha256: str = ""  # ModelIdentity.config_sha256
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "crop", dataclasses.replace(self.crop, n_points=self.n_points))
 
 
 @dataclass(frozen=True)
@@ -63,9 +72,12 @@ class ModelIdentity:
     """Where a model came from, known before it is built."""
 
     version: str
-    sha256: str
+    sha256: str  # of the weights
     origin: str
-    crop: Mapping[str, Any] = field(default_factory=dict)  # from the training run, when the checkpoint has it
+    crop: CropConfig = field(default_factory=CropConfig)  # from the training run, when the checkpoint has it
+    # SHA-256 of the model.json bytes (what ModelAnnouncement.config_sha256 announces): with ``sha256`` and
+    # ``version`` it tells whether a candidate is the model already served; "" where the loader had none.
+    config_sha256: str = ""
 
 
 #: Builds a model from its checkpoint: (model JSON config, safetensors weights, identity) -> model.
@@ -104,5 +116,5 @@ def fsnet_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], 
     module = build_model(model_json, weights, source=identity.origin)
     config = module.config
     info = ModelInfo(identity.version, identity.sha256, identity.origin, config.num_points, config.preset,
-                     config.rotation.name, tuple(config.categories), identity.crop)
+                     config.rotation.name, tuple(config.categories), identity.crop, identity.config_sha256)
     return TorchPoseModel(module, info)

@@ -6,6 +6,8 @@ then published as :attr:`ModelRegistry.current`. The inference worker reads ``cu
 batch, so a swap always falls between two batches and no request ever sees half a model. A model
 that fails to load or warm is reported (:attr:`last_event`, a metric, a log line) and the old one
 keeps serving. Requests that arrive while a load is running coalesce: only the newest is loaded.
+A candidate that is the model already served (the same weights, ``model.json`` content and version)
+is dropped before its warm-up; an edit of ``model.json`` alone makes a new model.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 
 from shared.categories import CATEGORIES
 from shared.inference.metrics import InferenceMetrics
-from shared.inference.model import PoseModel, check_prediction
+from shared.inference.model import ModelInfo, PoseModel, check_prediction
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +46,11 @@ def warm_up(model: PoseModel, batch_sizes: tuple[int, ...]) -> None:
         points = (rng.normal(0.0, 0.05, (b, n, 3)) + [0.0, 0.0, 0.8]).astype(np.float32)
         category = np.arange(b, dtype=np.int64) % len(CATEGORIES)
         check_prediction(model.predict(points, category), b)
+
+
+def _same_model(a: ModelInfo, b: ModelInfo) -> bool:
+    """The same weights, the same config (a model.json-only edit is a new model) and the same version."""
+    return (a.sha256, a.config_sha256, a.version) == (b.sha256, b.config_sha256, b.version)
 
 
 class ModelRegistry:
@@ -112,8 +119,7 @@ class ModelRegistry:
         try:
             model = load()
             current = self._current
-            if current is not None and (current.info.sha256, current.info.version) == (
-                    model.info.sha256, model.info.version):
+            if current is not None and _same_model(current.info, model.info):
                 log.debug("%s is the model already served (%s)", origin, model.info.version)
                 return
             warm_up(model, self._warm_batch_sizes)

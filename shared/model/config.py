@@ -4,12 +4,19 @@ A :class:`FSNetConfig` fully determines the network's structure (widths, point c
 representation, loss weights, the category list and mean sizes the size residual is relative to).
 It is saved as JSON next to every checkpoint, and ``config.setup()`` builds the network it describes.
 Every length a head predicts or a loss compares is expressed in ``LossConfig.length_unit_m``.
+
+A ``model.json`` is untrusted input (it arrives with model announcements, and from files), so
+:meth:`FSNetConfig.from_dict` checks every value's JSON type against its field, and
+:func:`validate` keeps every count and width within the ``MAX_*`` bounds below: generous multiples
+of the paper preset, so no network this code trains is near them. The size of the network as a
+whole has its own limit, checked before anything is allocated (shared/model/checkpoint.py).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import typing
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
@@ -24,6 +31,15 @@ REPRESENTATIONS: tuple[str, ...] = typing.get_args(RepresentationName)
 EncoderKind = Literal["3dgc", "pointnet"]
 ENCODERS: tuple[str, ...] = typing.get_args(EncoderKind)
 CONFIG_FORMAT_VERSION = 1
+
+MAX_POINTS = 16384  # num_points, head_points, min_object_points: 16x the paper's 1028
+MAX_WIDTH = 4096  # every channel width: 4x the paper's widest layer (1024)
+MAX_LAYERS = 8  # layers of each head: the paper's have at most 3
+MAX_SUPPORTS = 64  # 3DGC support directions S: the paper uses 7
+MAX_POOL_RATE = 16  # the paper pools by 4
+MAX_CATEGORIES = 64  # the project has 6
+MAX_NAME_CHARS = 64  # the preset and each category name (they appear in responses, logs and metrics)
+MAX_SEED = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -142,7 +158,7 @@ class FSNetConfig:
 
 
 def validate(config: FSNetConfig) -> None:
-    """Raise ``ValueError`` naming the first inconsistent field."""
+    """Raise ``ValueError`` naming the first inconsistent or out-of-bounds field."""
     enc = config.encoder
     if enc.kind not in ENCODERS:
         raise ValueError(f"unknown encoder kind {enc.kind!r}; one of {ENCODERS}")
@@ -150,44 +166,118 @@ def validate(config: FSNetConfig) -> None:
         raise ValueError(f"unknown rotation representation {config.rotation.name!r}; one of {REPRESENTATIONS}")
     if config.rotation.decoupled and config.rotation.name in ("matrix", "corners"):
         raise ValueError(f"the {config.rotation.name} representation exists only in joint form (decoupled=False)")
+    _check_names(config)
     if len(config.mean_size_m) != len(config.categories):
         raise ValueError("mean_size_m needs one (x, y, z) per category")
+    if not all(math.isfinite(v) and v > 0 for size in config.mean_size_m for v in size):
+        raise ValueError("mean_size_m: every extent must be a positive finite number of metres")
     if not set(config.symmetric_categories) <= set(config.categories):
         raise ValueError("symmetric_categories must be among categories")
+    _check_counts(config)
     smallest = config.num_points // enc.pool_rate**2
     if enc.neighbours >= config.num_points or smallest < 2:
         raise ValueError(f"num_points={config.num_points} is too few for k={enc.neighbours} and two poolings "
                          f"by {enc.pool_rate}")
     if not 1 <= enc.pool_neighbours <= enc.neighbours:
         raise ValueError("pool_neighbours must be in [1, neighbours]")
-    if enc.neighbours > 255:
-        raise ValueError("at most 255 neighbours")
-    if config.head_points < 1 or config.min_object_points < 1:
-        raise ValueError("head_points and min_object_points must be positive")
     if config.loss.rotation_loss not in ("mse", "smooth_l1"):
         raise ValueError(f"rotation_loss {config.loss.rotation_loss!r}: 'mse' or 'smooth_l1'")
-    if config.loss.length_unit_m <= 0:
-        raise ValueError("length_unit_m must be positive")
+    _check_reals(config)
 
 
-def _from_dict(cls: type, data: dict[str, Any]) -> Any:
+def _check_names(config: FSNetConfig) -> None:
+    if not 1 <= len(config.preset) <= MAX_NAME_CHARS:
+        raise ValueError(f"preset must have 1 to {MAX_NAME_CHARS} characters, got {len(config.preset)}")
+    if not 1 <= len(config.categories) <= MAX_CATEGORIES:
+        raise ValueError(f"categories: 1 to {MAX_CATEGORIES} needed, got {len(config.categories)}")
+    if len(set(config.categories)) != len(config.categories):
+        raise ValueError(f"categories must be distinct, got {config.categories}")
+    if not all(1 <= len(c) <= MAX_NAME_CHARS for c in config.categories):
+        raise ValueError(f"categories: every name must have 1 to {MAX_NAME_CHARS} characters")
+
+
+def _in_range(name: str, value: int, low: int, high: int) -> None:
+    if not low <= value <= high:
+        raise ValueError(f"{name} must be in [{low}, {high}], got {value}")
+
+
+def _check_counts(config: FSNetConfig) -> None:
+    """Every point count, width, layer count and graph parameter within its ``MAX_*`` bound."""
+    enc, heads = config.encoder, config.heads
+    for name in ("num_points", "head_points", "min_object_points"):
+        _in_range(name, getattr(config, name), 1, MAX_POINTS)
+    _in_range("encoder.surface_channels", enc.surface_channels, 1, MAX_WIDTH)
+    for i, width in enumerate(enc.channels):
+        _in_range(f"encoder.channels[{i}]", width, 1, MAX_WIDTH)
+    _in_range("encoder.supports", enc.supports, 1, MAX_SUPPORTS)
+    _in_range("encoder.neighbours", enc.neighbours, 1, 255)
+    _in_range("encoder.pool_rate", enc.pool_rate, 1, MAX_POOL_RATE)
+    for f in dataclasses.fields(heads):
+        if f.name.endswith("_channels"):
+            widths = getattr(heads, f.name)
+            _in_range(f"heads.{f.name} (layers)", len(widths), 1, MAX_LAYERS)
+            for i, width in enumerate(widths):
+                _in_range(f"heads.{f.name}[{i}]", width, 1, MAX_WIDTH)
+    _in_range("eval_seed", config.eval_seed, 0, MAX_SEED)
+
+
+def _check_reals(config: FSNetConfig) -> None:
+    """Every real-valued field finite, and within the range its meaning allows."""
+    rot, loss = config.rotation, config.loss
+    angles = {"rotation.theta_r_deg": rot.theta_r_deg, "rotation.theta_g_deg": rot.theta_g_deg}
+    non_negative = {f"loss.{name}": getattr(loss, name) for name in ("seg", "rec", "rot", "trans", "size",
+                                                                     "smooth_l1_beta")}
+    positive = {"rotation.length_g": rot.length_g, "rotation.length_r": rot.length_r,
+                "rotation.corner_half_extent": rot.corner_half_extent, "loss.length_unit_m": loss.length_unit_m}
+    for name, value in {**angles, **non_negative, **positive, "heads.dropout": config.heads.dropout}.items():
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+    for name, value in non_negative.items():
+        if value < 0:
+            raise ValueError(f"{name} must be >= 0, got {value}")
+    for name, value in positive.items():
+        if value <= 0:
+            raise ValueError(f"{name} must be positive, got {value}")
+    if not 0 <= config.heads.dropout < 1:
+        raise ValueError(f"heads.dropout must be in [0, 1), got {config.heads.dropout}")
+
+
+def _from_dict(cls: type, data: Any, path: str = "") -> Any:
+    if not isinstance(data, dict):
+        raise ValueError(f"{path or cls.__name__}: expected a JSON object, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:
-        raise ValueError(f"{cls.__name__}: unknown field(s) {sorted(unknown)}")
-    kwargs = {name: _convert(hints[name], value) for name, value in data.items()}
+        raise ValueError(f"{path or cls.__name__}: unknown field(s) {sorted(unknown)}")
+    prefix = f"{path}." if path else ""
+    kwargs = {name: _convert(hints[name], value, prefix + name) for name, value in data.items()}
     return cls(**kwargs)
 
 
-def _convert(hint: Any, value: Any) -> Any:
-    """JSON value -> the annotated type: nested dataclasses and (nested) tuples; scalars pass through."""
+_SCALARS: dict[type, tuple[type, ...]] = {bool: (bool,), int: (int,), float: (int, float), str: (str,)}
+
+
+def _convert(hint: Any, value: Any, path: str) -> Any:
+    """JSON value -> the annotated type (nested dataclasses, tuples, literals, scalars), or ``ValueError``
+    naming the field (``path``) whose value has the wrong JSON type."""
     if dataclasses.is_dataclass(hint):
-        return _from_dict(hint, value)
+        return _from_dict(hint, value, path)
     origin = typing.get_origin(hint)
     if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ValueError(f"{path}: expected a list, got {type(value).__name__}")
         args = typing.get_args(hint)
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v) for v in value)
-        return tuple(_convert(a, v) for a, v in zip(args, value, strict=True))
-    return value
+            args = (args[0],) * len(value)
+        elif len(value) != len(args):
+            raise ValueError(f"{path}: expected {len(args)} values, got {len(value)}")
+        return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    if origin is Literal:
+        if not isinstance(value, str) or value not in typing.get_args(hint):
+            raise ValueError(f"{path}: {value!r} is not one of {typing.get_args(hint)}")
+        return value
+    # bool is an int in Python, but true is no point count in JSON
+    if not isinstance(value, _SCALARS[hint]) or (hint is not bool and isinstance(value, bool)):
+        raise ValueError(f"{path}: expected {hint.__name__}, got {type(value).__name__} {value!r:.40}")
+    return float(value) if hint is float else value

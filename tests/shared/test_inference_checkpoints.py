@@ -3,23 +3,29 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
+from pathlib import Path
 
 import pytest
 
+from shared.data import CropConfig
 from shared.inference import (
     InferenceMetrics,
     ModelLoadError,
     ModelRegistry,
     default_checkpoint,
+    fsnet_factory,
     load_checkpoint_model,
     resolve_checkpoint,
 )
 from shared.inference.checkpoints import checkpoint_version
 from shared.inference.reload import CheckpointWatcher
 from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
-from tests.shared.test_inference_support import tiny_factory, tiny_model_json, wait_for, write_checkpoint
+from tests.shared.test_inference_support import N_POINTS, tiny_factory, tiny_model_json, wait_for, write_checkpoint
+
+SHIPPED = Path(__file__).resolve().parents[2] / "models" / "default"
 
 
 def test_a_checkpoint_path_may_be_the_directory_its_weights_or_the_run(tmp_path):
@@ -59,15 +65,11 @@ def test_the_training_run_crop_parameters_travel_with_the_model(tmp_path):
     state = json.loads((ckpt / "train_state.json").read_text())
     state["config"] = {"sample": {"crop": {"n_points": 1028, "min_points": 50, "radius_scale": 1.2}}}
     (ckpt / "train_state.json").write_text(json.dumps(state))
-    model = load_checkpoint_model(ckpt, tiny_factory)
-    assert model.info.crop["min_points"] == 50
+    crop = load_checkpoint_model(ckpt, tiny_factory).info.crop
+    assert crop == CropConfig(n_points=N_POINTS, min_points=50, radius_scale=1.2)  # the network's point count
     described = json.loads((ckpt / MODEL_JSON).read_text())
     (ckpt / MODEL_JSON).write_text(json.dumps({**described, "metadata": {"crop": {"min_points": 40}}}))
-    assert load_checkpoint_model(ckpt, tiny_factory).info.crop == {"min_points": 40}  # model.json first
-
-    from shared.inference.crop import crop_config
-    config = crop_config(model.info)
-    assert (config.n_points, config.min_points, config.radius_scale) == (model.info.n_points, 50, 1.2)
+    assert load_checkpoint_model(ckpt, tiny_factory).info.crop == CropConfig(n_points=N_POINTS, min_points=40)
 
 
 @pytest.mark.parametrize("damage, message", [
@@ -106,6 +108,39 @@ def test_the_watcher_loads_at_start_and_again_on_every_new_checkpoint(tmp_path):
         (resolve_checkpoint(run) / MODEL_WEIGHTS).write_bytes(b"broken in place")
         wait_for(lambda: registry.last_event is not None and not registry.last_event.ok, what="the failed load")
         assert serving("run-step000002") and "safetensors" in registry.last_event.error
+    finally:
+        watcher.close()
+        registry.close()
+
+
+def test_an_edit_of_model_json_alone_is_loaded_and_an_unchanged_one_is_not(tmp_path, caplog):
+    """The served model's identity includes its model.json: the watcher loads a config-only edit (here a
+    new crop, same weights); the same bytes written again are not loaded again."""
+    checkpoint = tmp_path / "default"
+    shutil.copytree(SHIPPED, checkpoint)
+    registry = ModelRegistry(InferenceMetrics())
+    watcher = CheckpointWatcher(lambda: checkpoint, registry, fsnet_factory, watch=False)  # polled by hand
+    try:
+        assert registry.wait_idle(60) and registry.current is not None, registry.last_event
+        first = registry.current
+        assert first.info.crop == CropConfig(n_points=512, min_points=32, radius_scale=1.0, centre_fraction=0.5)
+        described = json.loads((checkpoint / MODEL_JSON).read_text())
+        described["metadata"]["crop"].update(min_points=40, radius_scale=1.25)
+        (checkpoint / MODEL_JSON).write_text(json.dumps(described))
+        watcher.poll()
+        assert registry.wait_idle(60) and registry.last_event.ok, registry.last_event
+        second = registry.current
+        assert second is not first and second.info.crop == CropConfig(n_points=512, min_points=40, radius_scale=1.25)
+        assert (second.info.sha256, second.info.version) == (first.info.sha256, first.info.version)
+        assert second.info.config_sha256 != first.info.config_sha256
+        event = registry.last_event
+        (checkpoint / MODEL_JSON).write_text(json.dumps(described))  # the same bytes, a new mtime for the watcher
+        os.utime(checkpoint / MODEL_JSON, ns=(1, 1))
+        with caplog.at_level(logging.DEBUG, logger="shared.inference.registry"):
+            watcher.poll()
+            assert registry.wait_idle(60)
+        assert "is the model already served" in caplog.text  # loaded, recognised, not warmed nor swapped
+        assert registry.current is second and registry.last_event is event
     finally:
         watcher.close()
         registry.close()

@@ -1,4 +1,5 @@
-"""Model checkpoints: safetensors + JSON round trip, preset refusal, malformed files, config JSON."""
+"""Model checkpoints: safetensors + JSON round trip, preset refusal, malformed files and weights, config JSON
+with its types and bounds."""
 
 from __future__ import annotations
 
@@ -10,6 +11,9 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from shared.model import (
+    REPRESENTATIONS,
+    EncoderConfig,
+    FSNet,
     FSNetConfig,
     ModelCheckpointError,
     PresetMismatchError,
@@ -20,6 +24,7 @@ from shared.model import (
     preset_config,
     save_model,
 )
+from shared.model.checkpoint import check_tensors
 from shared.model.synthetic import synthetic_batch
 
 
@@ -78,11 +83,15 @@ def test_weights_that_do_not_fit_are_refused(trained, tmp_path):
     description = json.loads((directory / "model.json").read_text())
     wrong = dict(state)
     wrong["encoder.conv1.weight"] = torch.zeros(3, 3)
-    with pytest.raises(ModelCheckpointError, match="do not fit"):
+    with pytest.raises(ModelCheckpointError, match=r"do not fit .* tensor 'encoder.conv1.weight' is F32 \[3, 3\] in "
+                                                   r"the weights, F32 \[32, 256\] in the network"):
         build_model(description, wrong)
     missing = {k: v for k, v in state.items() if not k.startswith("rotation_head")}
-    with pytest.raises(ModelCheckpointError, match="do not fit"):
+    with pytest.raises(ModelCheckpointError, match="do not fit .* tensor 'rotation_head.decoders.0.points.first."
+                                                   r"weight' \(F32 \[256, 326\]\) is missing"):
         build_model(description, missing)
+    with pytest.raises(ModelCheckpointError, match=r"tensor 'extra' is not the network's \(1 such\)"):
+        build_model(description, {**state, "extra": torch.zeros(1)})
     # A JSON that describes another network than the weights (here: another representation).
     other = dict(description, config=preset_config("cpu", rotation=RotationConfig(name="quaternion")).to_dict())
     with pytest.raises(ModelCheckpointError):
@@ -107,6 +116,71 @@ def test_malformed_checkpoints_are_refused(tmp_path, trained):
     (bad / "model.json").write_text(json.dumps(description))
     with pytest.raises(ModelCheckpointError, match="unknown field"):
         load_model(bad)
+
+
+def test_weights_whose_header_does_not_fit_are_refused_before_they_are_read(trained, tmp_path):
+    _, directory, _ = trained
+    state = load_file(str(directory / "model.safetensors"))
+    state["residual_head.out.weight"] = torch.zeros(6, 64, dtype=torch.float64)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    save_file(state, str(bad / "model.safetensors"))
+    (bad / "model.json").write_text((directory / "model.json").read_text())
+    with pytest.raises(ModelCheckpointError, match=r"'residual_head.out.weight' is F64 \[6, 64\] in the weights"):
+        load_model(bad)
+    (bad / "model.safetensors").write_bytes(b"\x10" + bytes(7) + b"not a header")
+    with pytest.raises(ModelCheckpointError, match="not a valid safetensors file"):
+        load_model(bad)
+
+
+@pytest.mark.parametrize("name", REPRESENTATIONS)
+def test_the_tensors_are_known_without_building_the_network(name):
+    """check_tensors builds on the meta device: its shapes are those of the real network, every variant."""
+    for kind, residual in [("3dgc", True), ("pointnet", False)]:
+        cfg = preset_config("cpu", rotation=RotationConfig(name=name, decoupled=name not in ("matrix", "corners")))
+        cfg = dataclasses.replace(cfg, encoder=dataclasses.replace(cfg.encoder, kind=kind),
+                                  heads=dataclasses.replace(cfg.heads, residual=residual))
+        real = FSNet(cfg).state_dict()
+        check_tensors(cfg, {k: (tuple(v.shape), "F32" if v.is_floating_point() else "I64") for k, v in real.items()})
+
+
+def test_a_config_over_the_size_limit_is_refused_without_building_it():
+    huge = dataclasses.replace(preset_config("paper"), encoder=EncoderConfig(surface_channels=4096,
+                                                                             channels=(4096,) * 4, supports=64))
+    with pytest.raises(ModelCheckpointError, match=r"network of \d+ bytes of weights, over the 1073741824-byte"):
+        check_tensors(huge, {})
+
+
+@pytest.mark.parametrize("path, value, message", [
+    ("num_points", "512", "num_points: expected int, got str"),
+    ("num_points", 10**9, r"num_points must be in \[1, 16384\]"),
+    ("head_points", False, "head_points: expected int, got bool"),
+    ("eval_seed", -1, "eval_seed must be in"),
+    ("preset", "p" * 65, "preset must have 1 to 64 characters"),
+    ("encoder.channels", [32, 64, 64], "encoder.channels: expected 4 values, got 3"),
+    ("encoder.supports", 65, r"encoder.supports must be in \[1, 64\]"),
+    ("encoder.neighbours", 0, r"encoder.neighbours must be in \[1, 255\]"),
+    ("encoder.kind", "dgcnn", "encoder.kind: 'dgcnn' is not one of"),
+    ("heads.residual_point_channels", [], r"heads.residual_point_channels \(layers\) must be in \[1, 8\]"),
+    ("heads.seg_channels", [4097], r"heads.seg_channels\[0\] must be in \[1, 4096\]"),
+    ("heads.dropout", 1.0, r"heads.dropout must be in \[0, 1\)"),
+    ("heads.residual", 1, "heads.residual: expected bool, got int"),
+    ("rotation.corner_half_extent", 0.0, "rotation.corner_half_extent must be positive"),
+    ("loss.seg", -1.0, "loss.seg must be >= 0"),
+    ("loss.length_unit_m", float("inf"), "loss.length_unit_m must be finite"),
+    ("categories", [], r"categories: 1 to 64 needed, got 0"),
+    ("mean_size_m", [[0.1, 0.1, -0.1]] * 6, "mean_size_m: every extent must be a positive finite number"),
+    ("mean_size_m", [[0.1, 0.1]] * 6, r"mean_size_m\[0\]: expected 3 values, got 2"),
+])
+def test_config_values_of_another_type_or_out_of_bounds_are_refused_naming_the_field(path, value, message):
+    data = preset_config("cpu").to_dict()
+    *parts, leaf = path.split(".")
+    target = data
+    for part in parts:
+        target = target[part]
+    target[leaf] = value
+    with pytest.raises(ValueError, match=message):
+        FSNetConfig.from_dict(data)
 
 
 def test_checkpoint_is_not_a_pickle(trained):

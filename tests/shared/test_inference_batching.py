@@ -1,5 +1,6 @@
 """The inference worker: micro-batching across requests, bounded queue, deadlines, swaps between
-batches, failing models; and the estimator on top of it (order, per-object errors, determinism)."""
+batches, failing models; and the estimator on top of it (order, per-object errors, determinism).
+Hostile load on the worker (poisoned, huge, abandoned requests): tests/hostile/test_hostile_batcher.py."""
 
 from __future__ import annotations
 
@@ -120,16 +121,23 @@ def test_the_worker_waits_only_for_announced_requests(model):
         registry.close()
 
 
-def test_max_batch_holds_and_no_request_is_split(gated):
+def test_max_batch_holds_and_only_requests_larger_than_a_batch_are_split(gated):
     model, registry = gated
     batcher = MicroBatcher(registry, InferenceMetrics(), max_batch=4, max_wait_s=0.05, max_queue=16)
     try:
         batcher.submit(points(1, 0), categories(1), far())
         assert model.entered.wait(10)
-        futures = [batcher.submit(points(k, k), categories(k), far()) for k in (3, 3, 5, 1)]
+        jobs = [(points(k, k), categories(k)) for k in (3, 3, 5, 1)]
+        futures = [batcher.submit(p, c, far()) for p, c in jobs]
         model.gate.set()
-        sizes = [f.result(10).batch_objects for f in futures]
-        assert model.batches == [1, 3, 3, 5, 1] and sizes == [3, 3, 5, 1]
+        outputs = [f.result(10) for f in futures]
+        # 3 + the first object of the 5 (larger than a batch: it fills the room); the second 3 (it fits in
+        # a batch, so it waits for the next one whole) + 1; the 5's other 4.
+        assert model.batches == [1, 4, 4, 4]
+        assert [o.batch_objects for o in outputs] == [4, 4, 8, 4]
+        for (p, c), out in zip(jobs, outputs, strict=True):  # the split request's rows come back in order
+            np.testing.assert_allclose(out.prediction.translation_m, model.model.predict(p, c).translation_m,
+                                       atol=1e-6)
     finally:
         batcher.close()
 

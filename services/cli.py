@@ -27,6 +27,7 @@ bench_app.command("render")(render_cli.bench_render)
 app.command("serve")(infer_cli.serve)
 app.command("watch")(infer_cli.watch)
 bench_app.command("serve")(infer_cli.bench_serve)
+bench_app.command("hostile")(infer_cli.bench_hostile)
 
 JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the figures to PATH as flat JSON")]
 

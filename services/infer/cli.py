@@ -145,3 +145,38 @@ def bench_serve(
                f"p99 {f['concurrent_p99_ms']:.1f} ms, mean batch {f['concurrent_mean_batch']:.1f} objects, "
                f"{f['concurrent_errors']} errors)")
     write_json(json_path, f)
+
+
+def bench_hostile(
+    checkpoint: Annotated[Path | None, _opt("model to serve (default: as fsnet serve)")] = None,
+    seconds: Annotated[float, typer.Option(min=1.0, help="length of the poisoning phase")] = 30.0,
+    clients: Annotated[int, typer.Option(min=1, help="honest concurrent clients")] = 8,
+    poison_rps: Annotated[float, typer.Option(min=0.1, help="poisoning requests per second")] = 10.0,
+    half_open: Annotated[int, typer.Option(min=1, help="half-open connections in the second phase")] = 100,
+    header_timeout_s: Annotated[float, typer.Option(min=0.1, help="the server's --http-header-timeout-s")] = 10.0,
+    json_path: Annotated[Path | None, typer.Option("--json", help="also write the figures to PATH as flat JSON")]
+    = None,
+) -> None:
+    """Honest clients beside poisoning requests, then beside half-open connections (docs/inference.md)."""
+    import logging
+
+    from shared.bench.hostile import run_hostile_bench
+    from shared.bench.report import write_json
+
+    logging.getLogger("httpx").setLevel(logging.WARNING)
+    command = [sys.executable, "-m", "services", "serve", "--no-watch", "--http-header-timeout-s",
+               str(header_timeout_s), *(["--checkpoint", str(checkpoint)] if checkpoint is not None else [])]
+    try:
+        f = run_hostile_bench(command, seconds, clients, poison_rps, half_open, header_timeout_s)
+    except RuntimeError as e:
+        raise fail(str(e)) from None
+    typer.echo(f"poisoning: {f['honest_requests']} honest requests from {clients} clients in {seconds:g} s, "
+               f"{f['honest_failures']} failed (p50 {f['honest_p50_ms']:.1f} ms, p99 {f['honest_p99_ms']:.1f} ms); "
+               f"{f['poison_refused']} of {f['poison_requests']} poisoning requests refused or flagged")
+    for key in sorted(k for k in f if k.startswith(("poison_", "honest_failures_")) and k.count("_") > 1
+                      and k not in ("poison_requests", "poison_refused", "poison_seconds", "poison_clients")):
+        typer.echo(f"  {key}: {f[key]}")
+    typer.echo(f"half-open: p50 {f['p50_ms_without_half_open']:.1f} ms alone, {f['p50_ms_with_half_open']:.1f} ms "
+               f"beside {half_open} half-open connections (x{f['half_open_p50_ratio']:.2f}); "
+               f"{f['half_open_closed_in_time']} of {half_open} closed within {header_timeout_s:g} s + 1 s")
+    write_json(json_path, f)

@@ -103,7 +103,8 @@ def fetch_announced_model(session: zenoh.Session, announcement: ModelAnnouncemen
         if hashlib.sha256(config).hexdigest() != announcement.config_sha256:
             raise ModelLoadError(f"{key}: model.json does not match the announced config_sha256")
         model_json = parse_model_json(config, key)
-        identity = ModelIdentity(announcement.version, sha256, key, recorded_crop(model_json))
+        identity = ModelIdentity(announcement.version, sha256, key, recorded_crop(model_json),
+                                 config_sha256=announcement.config_sha256)
         return build_model(weights, model_json, identity, factory)
     raise ModelLoadError(f"no reply from {key} within {timeout_s:.0f} s")
 
@@ -151,7 +152,8 @@ class AnnouncementReloader:
         self._newest_ns[announcement.name] = announcement.created_ns
         self._metrics.announcements.labels(result="accepted").inc()
         current = self._registry.current
-        if current is not None and current.info.sha256 == announcement.sha256:
+        if current is not None and (current.info.sha256, current.info.config_sha256) == (
+                announcement.sha256, announcement.config_sha256):
             return
         log.info("model %s announced, fetching %s", announcement.version, announcement.weights_key)
         # Only hand over: the query and the load run on the registry's loader thread, not this callback.

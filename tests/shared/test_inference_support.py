@@ -66,7 +66,7 @@ def tiny_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], i
     module.load_state_dict(weights)
     info = ModelInfo(identity.version, identity.sha256, identity.origin, int(model_json["n_points"]),
                      model_json["preset"], model_json["representation"], tuple(model_json["categories"]),
-                     identity.crop)
+                     identity.crop, identity.config_sha256)
     return TorchPoseModel(module, info)
 
 

@@ -46,6 +46,8 @@ def serve(
         "--allow-unsigned-models", show_default=False,
         help="DEVELOPMENT ONLY: load unsigned model announcements [FSNET_ALLOW_UNSIGNED_MODELS]")] = None,
     max_objects: Annotated[int | None, _opt("most objects per request or frame [FSNET_MAX_OBJECTS; 64]")] = None,
+    max_queued_objects: Annotated[int | None, _opt("objects waiting before 503 [FSNET_MAX_QUEUED_OBJECTS; 512]")]
+    = None,
     http_header_timeout_s: Annotated[float | None, _opt("seconds for a request head to arrive, closed after "
                                                         "[FSNET_HTTP_HEADER_TIMEOUT_S; 10]")] = None,
     http_body_timeout_s: Annotated[float | None, _opt("seconds for a request body to arrive, 408 after "
@@ -66,6 +68,7 @@ def serve(
         max_wait_ms=max_wait_ms, max_queue=max_queue, deadline_ms=deadline_ms, max_body_mb=max_body_mb,
         model_name=model_name, watch=watch, torch_threads=torch_threads, model_verify_key=model_verify_key,
         allow_unsigned_models=allow_unsigned_models, max_objects=max_objects,
+        max_queued_objects=max_queued_objects,
         http_header_timeout_s=http_header_timeout_s, http_body_timeout_s=http_body_timeout_s,
         http_max_connections=http_max_connections, max_image_pixels=max_image_pixels,
         **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))

@@ -56,7 +56,8 @@ class InferenceService:
         torch.set_num_threads(s.torch_threads or max(1, (os.cpu_count() or 2) - 1))
         self.session: zenoh.Session = open_session(s)
         self.registry = ModelRegistry(self.metrics, warm_batch_sizes=(1, s.max_batch))
-        self.batcher = MicroBatcher(self.registry, self.metrics, s.max_batch, s.max_wait_ms / 1e3, s.max_queue)
+        self.batcher = MicroBatcher(self.registry, self.metrics, s.max_batch, s.max_wait_ms / 1e3, s.max_queue,
+                                    s.max_queued_objects)
         self.publisher = PosePublisher(self.session, self.metrics)
         self.estimator = Estimator(self.registry, self.batcher, self._crop, self.metrics, s.deadline_ms / 1e3,
                                    publish=self.publisher.publish, seed=s.seed)

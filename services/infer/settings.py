@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field, SecretStr, field_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 
 from shared.messages.common import MAX_IMAGE_SIDE, MAX_OBJECTS
 from shared.messages.keys import MODELS_ALL, check_key_chunk, models_key
@@ -32,6 +32,8 @@ class InferSettings(ZenohSettings):
     max_batch: int = Field(default=32, ge=1, le=1024, description="most objects per network batch")
     max_wait_ms: float = Field(default=2.0, ge=0, le=1000, description="longest a batch waits to fill up")
     max_queue: int = Field(default=64, ge=1, le=100_000, description="requests waiting before 503")
+    max_queued_objects: int = Field(default=512, ge=1, le=1_000_000, description=(
+        "objects waiting for the network before 503 (bounds queued work and memory)"))
     deadline_ms: float = Field(default=5000, gt=0, le=600_000, description="per-request deadline (504 after)")
     max_body_mb: float = Field(default=32, gt=0, le=1024, description="largest request body (413 above)")
     http_header_timeout_s: float = Field(default=10, gt=0, le=600, description=(
@@ -91,6 +93,14 @@ class InferSettings(ZenohSettings):
         if value is not None and (not value.startswith("fsnet/frames/") or " " in value):
             raise ValueError(f"{value!r} is not a frames key expression (e.g. fsnet/frames/** or fsnet/frames/cam0)")
         return value
+
+    @model_validator(mode="after")
+    def _one_request_fits_the_queue(self) -> InferSettings:
+        # Else a request within max_objects could be refused by the queue forever.
+        if self.max_objects > self.max_queued_objects:
+            raise ValueError(f"max_objects ({self.max_objects}) must not exceed max_queued_objects "
+                             f"({self.max_queued_objects})")
+        return self
 
     @property
     def announcements_key(self) -> str:

@@ -90,7 +90,9 @@ class DeadlineExceeded(InferenceError):
 
 
 class InferenceFailed(InferenceError):
-    """The model itself raised: a server fault, never caused by the request's content."""
+    """The model itself raised on this request's objects, alone in their batch (the batcher reruns a failed
+    batch one request at a time, so the failure is this request's; validation and the per-object checks make
+    it rare)."""
 
     status, slug, title = 500, "inference-failed", "Inference failed"
 

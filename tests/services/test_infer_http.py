@@ -223,14 +223,18 @@ def test_hot_reload_under_load_changes_the_version_and_fails_no_request(tmp_path
     write_checkpoint(run, 1, seed=0)
     with running_server(infer_settings(tmp_path, checkpoint=run)) as server:
         body, stop, seen, failures = request_dict(2), threading.Event(), [], []
+        per_thread: list[list[str]] = [[], [], []]  # each client's answers in its own order
 
-        def hammer():
+        def hammer(mine: list[str]):
             with server.client() as c:
                 while not stop.is_set():
                     r = c.post("/estimate", json=body)
-                    (seen if r.status_code == 200 else failures).append(r.json().get("model_version", r.text))
+                    version = r.json().get("model_version", r.text)
+                    (seen if r.status_code == 200 else failures).append(version)
+                    if r.status_code == 200:
+                        mine.append(version)
 
-        threads = [threading.Thread(target=hammer) for _ in range(3)]
+        threads = [threading.Thread(target=hammer, args=(mine,)) for mine in per_thread]
         for t in threads:
             t.start()
         try:
@@ -252,9 +256,10 @@ def test_hot_reload_under_load_changes_the_version_and_fails_no_request(tmp_path
             stop.set()
             for t in threads:
                 t.join()
-    assert failures == []
-    first_new = seen.index("run-step000002")
-    assert set(seen[:first_new]) == {"run-step000001"} and set(seen[first_new:]) == {"run-step000002"}
+    assert failures == [] and "run-step000002" in seen
+    for answers in per_thread:  # across threads, answers of either model can interleave; within one, never
+        first_new = answers.index("run-step000002") if "run-step000002" in answers else len(answers)
+        assert set(answers[:first_new]) <= {"run-step000001"} and set(answers[first_new:]) <= {"run-step000002"}
 
 
 def test_api_key_guards_estimate_only(tmp_path):

@@ -173,6 +173,8 @@ def bench_hostile(
         f = run_hostile_bench(command, seconds, clients, poison_rps, half_open, header_timeout_s)
     except RuntimeError as e:
         raise fail(str(e)) from None
+    typer.echo(f"2000-detection request refused in {f['refuse_2000_objects_p50_ms']:.1f} ms (p50; "
+               f"p99 {f['refuse_2000_objects_p99_ms']:.1f} ms), end to end over loopback")
     typer.echo(f"poisoning: {f['honest_requests']} honest requests from {clients} clients in {seconds:g} s, "
                f"{f['honest_failures']} failed (p50 {f['honest_p50_ms']:.1f} ms, p99 {f['honest_p99_ms']:.1f} ms); "
                f"{f['poison_refused']} of {f['poison_requests']} poisoning requests refused or flagged")

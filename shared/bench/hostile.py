@@ -1,5 +1,6 @@
-"""``fsnet bench hostile``: does hostile traffic cost honest clients anything? One real server, two phases.
+"""``fsnet bench hostile``: does hostile traffic cost honest clients anything? One real server, in turn:
 
+0. Refusal: how long a 2000-detection request takes to be refused, end to end (the target: under 10 ms).
 1. Poisoning: ``clients`` honest clients send 1-object requests for ``seconds`` while one client sends
    poisoning requests at ``poison_rps`` (a focal length of 1e-40, 2000 detections, a PNG that declares
    8192 x 8192 pixels, infinite box coordinates, an unknown category, bytes that are not JSON, a
@@ -176,11 +177,26 @@ def _half_open(url: str, connections: int, header_timeout_s: float, requests: in
             "half_open_p50_ratio": held / baseline, "half_open_closed_in_time": closed}
 
 
+def _refusal(url: str, requests: int) -> dict[str, float]:
+    """How long a 2000-detection request takes to be refused, end to end over loopback, one at a time."""
+    poison = poisons()["2000_detections"]
+    latencies = []
+    with httpx.Client(base_url=url, timeout=30) as client:
+        for _ in range(requests):
+            t0 = time.perf_counter()
+            if poison(client).status_code != 422:
+                raise RuntimeError("a 2000-detection request was not refused with 422")
+            latencies.append(time.perf_counter() - t0)
+    return {"refuse_2000_objects_p50_ms": percentile_ms(latencies, 50),
+            "refuse_2000_objects_p99_ms": percentile_ms(latencies, 99)}
+
+
 def run_hostile_bench(server_command: list[str], seconds: float = 30.0, clients: int = 8, poison_rps: float = 10.0,
                       half_open: int = 100, header_timeout_s: float = 10.0,
                       requests: int = 50) -> dict[str, float | int]:
     """Both phases against one server started from ``server_command``; returns the figures."""
     with serving(server_command) as url:
-        figures = _poisoning(url, seconds, clients, poison_rps)
+        figures = _refusal(url, requests)
+        figures.update(_poisoning(url, seconds, clients, poison_rps))
         figures.update(_half_open(url, half_open, header_timeout_s, requests))
     return figures

@@ -3,7 +3,7 @@
 0. Refusal: how long a 2000-detection request takes to be refused, end to end (the target: under 10 ms).
 1. Poisoning: ``clients`` honest clients send 1-object requests for ``seconds`` while one client sends
    poisoning requests at ``poison_rps`` (a focal length of 1e-40, 2000 detections, a PNG that declares
-   8192 x 8192 pixels, infinite box coordinates, an unknown category, bytes that are not JSON, a
+   8192 x 8192 pixels, box coordinates beyond a double, an unknown category, bytes that are not JSON, a
    multipart body with two meta parts). Reports honest failures (the target: 0) and whether every
    poisoning request got a 4xx or a 200 whose every object carries an error (the target: all).
 2. Half-open connections: the p50 of sequential honest requests without, then with ``half_open``
@@ -182,6 +182,8 @@ def _refusal(url: str, requests: int) -> dict[str, float]:
     poison = poisons()["2000_detections"]
     latencies = []
     with httpx.Client(base_url=url, timeout=30) as client:
+        for _ in range(3):  # warm-up: the first requests of a connection pay for its set-up
+            poison(client)
         for _ in range(requests):
             t0 = time.perf_counter()
             if poison(client).status_code != 422:

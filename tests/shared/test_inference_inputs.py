@@ -116,7 +116,10 @@ def test_base64_is_strict_but_allows_line_breaks():
 
 @pytest.mark.parametrize("text, error, match", [
     (b"{", BadInput, "not valid JSON"),
-    (b'{"a": NaN}', BadInput, "NaN is not valid JSON"),
+    (b'{"a": NaN}', BadInput, "not valid JSON"),
+    (b'{"a": Infinity}', BadInput, "not valid JSON"),
+    (b'{"a": [1e999]}', BadInput, "infinity"),  # beyond a double: it would come back out as invalid JSON
+    (b"[" * 100_000 + b"]" * 100_000, BadInput, "not valid JSON"),  # nesting deeper than any request
     (b"[1, 2]", InvalidInput, "must be a JSON object"),
     (b"\xff\xfe", BadInput, "not valid JSON"),
     (json.dumps(body(detections=[])).encode(), InvalidInput, NO_DETECTIONS),
@@ -136,9 +139,14 @@ def test_camera_id_must_be_a_key_chunk():
         decode_request(parse_estimate_request(json.dumps(body(camera_id="a/b"))))
 
 
-def test_overflowing_numbers_become_a_per_object_error_not_a_failure():
+def test_overflowing_numbers_are_refused_and_non_finite_boxes_are_a_per_object_error():
     text = json.dumps(body()).replace("[10, 10, 30, 30]", "[10, 10, 1e999, 30]")
-    frame = decode_request(parse_estimate_request(text))
+    with pytest.raises(BadInput, match="infinity"):  # JSON has no infinity: a number beyond a double is refused
+        parse_estimate_request(text)
+    # A request built in Python can still hold one: that object gets the error, not the request.
+    request = parse_estimate_request(json.dumps(body()))
+    detection = request.detections[0].model_copy(update={"bbox_xyxy": [10.0, 10.0, float("inf"), 30.0]})
+    frame = decode_request(request.model_copy(update={"detections": [detection]}))
     assert frame.objects[0].error == "bbox_xyxy has non-finite coordinates"
 
 

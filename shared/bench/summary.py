@@ -10,7 +10,8 @@ from typing import Any
 
 from shared.bench.report import machine_description, write_json
 
-#: The issue targets each figure is read against: (key, comparison, bound).
+#: The project's performance bar, what each figure is read against: (key, comparison, bound). They are
+#: printed as the "target" column of docs/bench/bench.md, beside the figure measured on that machine.
 TARGETS: tuple[tuple[str, str, float], ...] = (
     ("transport.frames_per_s", ">=", 1000.0), ("transport.ratio", ">=", 0.6),
     ("render.service_fps", ">=", 10.0), ("render.ratio", ">=", 0.6), ("render.ratio_no_visibility", ">=", 0.85),

@@ -24,7 +24,9 @@ SETTINGS = (
     ("clean", "ground-truth boxes, the same scenes rendered without sensor noise"),
     ("far", "ground-truth boxes, camera 1.2–2.0 m away (training saw 0.4–1.2 m)"),
 )
-#: The issue's targets on the main setting: (operating point, minimum accuracy).
+#: The accuracy the shipped default model must reach on the main setting (gt), as (operating point,
+#: minimum fraction of objects): the project's acceptance bar, published as the "Targets" table of
+#: docs/results.md, which this module writes.
 TARGETS = (("iou50", 0.90), ("10deg5cm", 0.70), ("5deg5cm", 0.40))
 POINTS = ("iou25", "iou50", "iou75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm")
 

@@ -89,10 +89,6 @@ class PipelineStatus:
         with self._lock:
             self._model_version = announcement.version
 
-    def set_model_version(self, version: str | None) -> None:
-        with self._lock:
-            self._model_version = version
-
     def snapshot(self) -> StatusSnapshot:
         now = time.monotonic()
         with self._lock:

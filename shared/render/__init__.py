@@ -1,4 +1,5 @@
-"""Synthetic RGB-D frames with exact labels: scene model, sampler, pyrender adapter, sensor model.
+"""Synthetic RGB-D frames with exact labels: scene model, sampler, renderer protocol and its pyrender
+adapter, sensor model.
 
 See docs/rendering.md.
 """
@@ -13,7 +14,8 @@ from shared.render.contact_sheet import contact_sheet, draw_frame  # noqa: E402
 from shared.render.depth_noise import DepthNoiseConfig, apply_depth_noise  # noqa: E402
 from shared.render.frames import FrameRenderer, RenderedView  # noqa: E402
 from shared.render.intrinsics import check_render_intrinsics, scaled_intrinsics  # noqa: E402
-from shared.render.pyrender_backend import PyrenderBackend, RenderPasses, Silhouette  # noqa: E402
+from shared.render.pyrender_backend import PyrenderBackend  # noqa: E402
+from shared.render.renderer import Renderer, RenderPasses, Silhouette  # noqa: E402
 from shared.render.sampler import NothingFitsError, SceneConfig, SceneSampler, ShapePicker  # noqa: E402
 from shared.render.scene import (  # noqa: E402
     Camera,
@@ -30,7 +32,7 @@ from shared.render.stream import StreamReport, stream_frames  # noqa: E402
 
 __all__ = [
     "Camera", "DepthNoiseConfig", "Distractor", "FrameRenderer", "FrameSeeds", "Light", "Material",
-    "NothingFitsError", "PlacedObject", "PyrenderBackend", "RenderPasses", "RenderedView", "Scene",
+    "NothingFitsError", "PlacedObject", "PyrenderBackend", "RenderPasses", "RenderedView", "Renderer", "Scene",
     "SceneConfig", "SceneSampler", "ShapePicker", "Silhouette", "StreamReport", "Table", "View",
     "apply_depth_noise", "check_render_intrinsics", "contact_sheet", "draw_frame", "scaled_intrinsics",
     "stream_frames",

@@ -30,7 +30,7 @@ from shared.messages import Frame, FrameMeta, Intrinsics, make_frame
 from shared.render.depth_noise import DepthNoiseConfig, apply_depth_noise
 from shared.render.intrinsics import check_render_intrinsics
 from shared.render.labels import annotate_objects
-from shared.render.pyrender_backend import PyrenderBackend, Silhouette
+from shared.render.renderer import Renderer, Silhouette
 from shared.render.sampler import SceneSampler
 from shared.render.scene import Scene, View
 from shared.render.seeds import FrameSeeds
@@ -73,19 +73,18 @@ class FrameRenderer:
         sampler: draws scenes and views.
         intrinsics: the camera (validated by :func:`check_render_intrinsics`).
         seeds: the worker's random stream.
+        backend: the renderer (shared/render/renderer.py), built by the caller for this camera.
         views_per_scene: consecutive frames showing one scene from different views (>= 1).
         noise: the depth sensor model, or None for noise-free depth.
         visibility: measure ``visible_fraction`` by rendering each object alone. Off is a
             throughput mode (see :func:`shared.render.labels.annotate_objects`).
         handle_min_pixels: visible handle pixels for a mug's handle to count as visible.
         source_id: ``FrameMeta.source_id`` of every frame.
-        backend: the renderer; by default one is created for the camera (one per process).
     """
 
-    def __init__(self, sampler: SceneSampler, intrinsics: Intrinsics, seeds: FrameSeeds, *,
+    def __init__(self, sampler: SceneSampler, intrinsics: Intrinsics, seeds: FrameSeeds, *, backend: Renderer,
                  views_per_scene: int = 1, noise: DepthNoiseConfig | None = None, visibility: bool = True,
-                 handle_min_pixels: int = 10, source_id: str = "render-0",
-                 backend: PyrenderBackend | None = None):
+                 handle_min_pixels: int = 10, source_id: str = "render-0"):
         if views_per_scene < 1:
             raise ValueError(f"views_per_scene must be >= 1, got {views_per_scene}")
         self.sampler = sampler
@@ -96,7 +95,7 @@ class FrameRenderer:
         self.visibility = visibility
         self.handle_min_pixels = handle_min_pixels
         self.source_id = source_id
-        self.backend = backend or PyrenderBackend(intrinsics.width, intrinsics.height)
+        self.backend = backend
         self._scene_cache: tuple[int, Scene] | None = None
 
     def scene(self, scene_index: int) -> Scene:

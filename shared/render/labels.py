@@ -19,8 +19,8 @@ import numpy as np
 
 from shared.geometry.boxes import bbox_xyxy_from_mask
 from shared.messages import ObjectAnnotation
-from shared.render.pyrender_backend import RenderPasses, Silhouette
 from shared.render.regions import image_region, object_region
+from shared.render.renderer import RenderPasses, Silhouette
 from shared.render.scene import Camera, PlacedObject
 
 

@@ -1,4 +1,5 @@
-"""The pyrender adapter: renders a backend-free :class:`Scene` seen in a :class:`View`.
+"""The pyrender adapter, the one :class:`shared.render.renderer.Renderer`: renders a backend-free
+:class:`Scene` seen in a :class:`View`.
 
 CONVENTIONS
 - Input poses follow shared/render/scene.py (world +Z up, OpenCV camera). **This module is
@@ -32,6 +33,7 @@ from pyrender.constants import RenderFlags
 
 from shared.render.gl_renderer import CentreSampledOffscreenRenderer
 from shared.render.regions import PixelRegion, canvas_region, object_region
+from shared.render.renderer import RenderPasses, Silhouette
 from shared.render.scene import Light, Material, PlacedObject, Scene, View
 
 #: Clipping planes of the GL camera, metres. Near: closer than any sensor measures. Far: beyond the table.
@@ -39,54 +41,6 @@ ZNEAR_M = 0.05
 ZFAR_M = 20.0
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 _HANDLE_BLUE = 1  # blue channel of handle pixels in the segmentation pass
-
-
-@dataclass(frozen=True)
-class Silhouette:
-    """Pixels of one object rendered alone (no other object, table or distractor).
-
-    Attributes:
-        region: where ``mask`` lies in image pixel coordinates; may extend beyond the image.
-        mask: (region.height, region.width) bool, True where the object covers the pixel centre.
-    """
-
-    region: PixelRegion
-    mask: np.ndarray
-
-    @property
-    def pixel_count(self) -> int:
-        return int(np.count_nonzero(self.mask))
-
-    def in_image(self, height: int, width: int) -> np.ndarray:
-        """(height, width) bool: the part of the silhouette inside the image."""
-        out = np.zeros((height, width), dtype=bool)
-        inside = self.region.intersect(PixelRegion(0, 0, width, height))
-        if not inside.is_empty():
-            r = self.region
-            rows = slice(inside.v0 - r.v0, inside.v1 - r.v0)
-            out[inside.slices()] = self.mask[rows, inside.u0 - r.u0:inside.u1 - r.u0]
-        return out
-
-
-@dataclass(frozen=True)
-class RenderPasses:
-    """What one view renders to (H, W = the camera's image size).
-
-    Attributes:
-        rgb: (H, W, 3) uint8, sRGB colour.
-        depth_m: (H, W) float32 noise-free z-depth in metres, 0 where no surface is hit.
-        instance_ids: (H, W) instance id of the visible surface, 0 for table, distractors and
-            background; uint8 when the scene has at most 255 objects, else uint16.
-        handle: (H, W) bool, True where the visible surface is a mug handle.
-        silhouettes: per scene object (same order), its pixels rendered alone; None when
-            silhouettes were not requested.
-    """
-
-    rgb: np.ndarray
-    depth_m: np.ndarray
-    instance_ids: np.ndarray
-    handle: np.ndarray
-    silhouettes: list[Silhouette] | None
 
 
 @dataclass
@@ -360,4 +314,4 @@ class PyrenderBackend:
         return Silhouette(region=region, mask=seg[..., 0] > 0)
 
 
-__all__ = ["ZFAR_M", "ZNEAR_M", "PyrenderBackend", "RenderPasses", "Silhouette"]
+__all__ = ["ZFAR_M", "ZNEAR_M", "PyrenderBackend"]

@@ -1,9 +1,9 @@
 """The backend-free scene model: what is on the table, where the camera is, how it is lit.
 
 Nothing here knows about pyrender or OpenGL; renderers are adapters that read these objects
-(shared/render/pyrender_backend.py). A :class:`Scene` is the static world (table, objects,
-distractors); a :class:`View` is one camera pose with its lighting. A BOP scene is one
-``Scene`` seen in several ``View``s.
+(the :class:`shared.render.renderer.Renderer` protocol; shared/render/pyrender_backend.py).
+A :class:`Scene` is the static world (table, objects, distractors); a :class:`View` is one
+camera pose with its lighting. A BOP scene is one ``Scene`` seen in several ``View``s.
 
 CONVENTIONS
 - World frame: right-handed, **+Z up**, metres; the table top is the plane z = 0 and the

@@ -1,8 +1,8 @@
 """Label exactness: real EGL renders of known objects at known poses against independent geometry.
 
-The references are computed here from first principles, never with the renderer: an analytic
-ray-box (slab) intersection through every pixel centre for boxes, and trimesh's ray caster for
-an open mesh. Images are 160 x 120 with REAL275 intrinsics scaled down.
+The references are computed from first principles, never with the renderer: an analytic
+ray-box (slab) intersection through every pixel centre for boxes (tests/shared/box_renderer.py),
+and a Moller-Trumbore ray caster here for an open mesh. Images are 160 x 120 with REAL275 intrinsics scaled down.
 
 A rasteriser decides a pixel whose centre lies on an edge with its fixed-point subpixel
 precision (llvmpipe: 1/256 px), so masks are compared as ``certain <= rendered <= possible``,
@@ -29,11 +29,14 @@ from shared.render import (
     scaled_intrinsics,
 )
 from shared.render.labels import annotate_objects
+from shared.render.regions import image_region
 from shared.shapes import ObjectShape
 from tests.common import assert_close
+from tests.shared.box_renderer import pixel_rays, ray_box_depth
 
 INTR = scaled_intrinsics(REAL275_INTRINSICS, 160, 120)
 K = INTR.matrix()
+IMAGE = image_region(INTR.height, INTR.width)
 # An arbitrary camera pose: labels must not depend on where the world frame is.
 T_WORLD_FROM_CAM = make_transform(axis_angle_to_matrix(np.array([0.4, -0.2, 0.9])), [0.3, -0.1, 0.5])
 WHITE = Material((0.8, 0.8, 0.8, 1.0))
@@ -44,26 +47,6 @@ def backend():
     b = PyrenderBackend(INTR.width, INTR.height)
     yield b
     b.close()
-
-
-def pixel_rays() -> np.ndarray:
-    """(H, W, 3) ray directions through every pixel centre, scaled to z = 1 (so ray t = z-depth)."""
-    v, u = np.mgrid[0:INTR.height, 0:INTR.width].astype(np.float64)
-    return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
-
-
-def ray_box_depth(T_cam_from_obj: np.ndarray, size_m: np.ndarray) -> np.ndarray:
-    """(H, W) z-depth of the first hit of each pixel ray with a box, 0 where it misses (slab method)."""
-    R, t = T_cam_from_obj[:3, :3], T_cam_from_obj[:3, 3]
-    origin = -R.T @ t
-    direction = pixel_rays() @ R  # rows are R^T d
-    half = np.asarray(size_m) / 2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1, t2 = (-half - origin) / direction, (half - origin) / direction
-    t_near = np.nanmax(np.minimum(t1, t2), axis=-1)
-    t_far = np.nanmin(np.maximum(t1, t2), axis=-1)
-    hit = (t_near <= t_far) & (t_near > 0)
-    return np.where(hit, t_near, 0.0)
 
 
 #: Object-space margin equivalent to 1/100 px at up to 1 m for these intrinsics.
@@ -79,13 +62,13 @@ def assert_mask_matches(rendered: np.ndarray, certain: np.ndarray, possible: np.
 def box_masks(T_cam_from_obj: np.ndarray, size_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixels certainly and possibly covered by a box (shrunk / grown by EDGE_MARGIN_M)."""
     size = np.asarray(size_m)
-    return (ray_box_depth(T_cam_from_obj, size - 2 * EDGE_MARGIN_M) > 0,
-            ray_box_depth(T_cam_from_obj, size + 2 * EDGE_MARGIN_M) > 0)
+    return (ray_box_depth(T_cam_from_obj, size - 2 * EDGE_MARGIN_M, K, IMAGE) > 0,
+            ray_box_depth(T_cam_from_obj, size + 2 * EDGE_MARGIN_M, K, IMAGE) > 0)
 
 
 def ray_mesh_depth(T_cam_from_obj: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
     """(H, W) z-depth of the nearest hit of each pixel ray with any triangle (Moller-Trumbore), 0 = miss."""
-    rays = pixel_rays().reshape(-1, 1, 3)
+    rays = pixel_rays(K, IMAGE).reshape(-1, 1, 3)
     tri = mesh.triangles @ T_cam_from_obj[:3, :3].T + T_cam_from_obj[:3, 3]  # (F, 3, 3) camera frame
     a, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     p = np.cross(rays, e2)
@@ -123,7 +106,7 @@ def test_box_depth_mask_box_and_pose_are_exact(backend):
     T = pose([0.3, -0.5, 0.2], [0.013, -0.021, 0.55])
     obj = box_object(1, [0.09, 0.15, 0.07], T)
     passes = backend.render(Scene(None, [obj]), view())
-    expected_depth = ray_box_depth(T, obj.shape.size_m)
+    expected_depth = ray_box_depth(T, obj.shape.size_m, K, IMAGE)
     certain, possible = box_masks(T, obj.shape.size_m)
     assert certain.sum() > 500
     mask = passes.instance_ids == 1
@@ -149,7 +132,7 @@ def test_occluded_object_visible_fraction_and_silhouette(backend):
     passes = backend.render(Scene(None, [back, front]), view())
     back_certain, back_possible = box_masks(T_back, back.shape.size_m)
     front_certain, front_possible = box_masks(T_front, front.shape.size_m)
-    assert np.all(ray_box_depth(T_front, front.shape.size_m)[front_possible] < 0.6)  # it is in front
+    assert np.all(ray_box_depth(T_front, front.shape.size_m, K, IMAGE)[front_possible] < 0.6)  # it is in front
     assert_mask_matches(passes.instance_ids == 2, front_certain, front_possible, "front")
     assert_mask_matches(passes.instance_ids == 1, back_certain & ~front_possible,
                         back_possible & ~front_certain, "back")

@@ -8,21 +8,16 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic.json_schema import models_json_schema
 
+from services.infer.http_input import BODY_MODELS, JSON, MULTIPART
 from services.infer.middleware import BodyLimitMiddleware, MetricsMiddleware
 from services.infer.problems import install_problem_handlers
 from services.infer.routes import router
 from services.infer.service import InferenceService
-from shared.inference import EstimateMeta, Problem
-from shared.messages import EstimateRequest
+from shared.inference import Problem
 
-_MULTIPART_SCHEMA = {
-    "type": "object", "required": ["meta", "depth"], "additionalProperties": False,
-    "properties": {
-        "meta": {"$ref": "#/components/schemas/EstimateMeta"},
-        "depth": {"type": "string", "format": "binary", "description": "16-bit PNG"},
-        "rgb": {"type": "string", "format": "binary", "description": "8-bit PNG or JPEG"},
-    },
-}
+_COMPONENT = "#/components/schemas/{model}"
+#: How each multipart part is sent (OpenAPI's encoding: the file parts are raw bytes, not base64).
+_MULTIPART_ENCODING = {"meta": {"contentType": JSON}, "depth": {"contentType": "image/png"}}
 
 
 def create_app(service: InferenceService) -> FastAPI:
@@ -39,13 +34,15 @@ def create_app(service: InferenceService) -> FastAPI:
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:
-    """FastAPI's schema plus the request bodies /estimate parses itself (JSON or multipart)."""
+    """FastAPI's schema plus the request bodies /estimate parses itself (JSON or multipart), from their models."""
     if app.openapi_schema is None:
         schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
-        _, defs = models_json_schema([(m, "validation") for m in (EstimateRequest, EstimateMeta, Problem)],
-                                     ref_template="#/components/schemas/{model}")
-        components = schema.setdefault("components", {}).setdefault("schemas", {})
-        components.update(defs["$defs"])
-        components["EstimateMultipart"] = _MULTIPART_SCHEMA
+        _, defs = models_json_schema([(m, "validation") for m in (*BODY_MODELS.values(), Problem)],
+                                     ref_template=_COMPONENT)
+        schema.setdefault("components", {}).setdefault("schemas", {}).update(defs["$defs"])
+        content = {media: {"schema": {"$ref": _COMPONENT.format(model=model.__name__)}}
+                   for media, model in BODY_MODELS.items()}
+        content[MULTIPART]["encoding"] = _MULTIPART_ENCODING
+        schema["paths"]["/estimate"]["post"]["requestBody"] = {"required": True, "content": content}
         app.openapi_schema = schema
     return app.openapi_schema

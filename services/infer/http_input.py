@@ -6,6 +6,7 @@ import asyncio
 from collections.abc import Callable
 
 from fastapi import Request
+from pydantic import Field
 from starlette.datastructures import UploadFile
 
 from shared.inference import (
@@ -18,12 +19,27 @@ from shared.inference import (
     parse_estimate_request,
 )
 from shared.inference.images import check_pixel_budget
-from shared.messages import Intrinsics
+from shared.messages import EstimateMeta, EstimateRequest, Intrinsics
+from shared.messages.common import Message
 
 JSON = "application/json"
 MULTIPART = "multipart/form-data"
-_PARTS = frozenset({"meta", "depth", "rgb"})
 _META_LIMIT = 1024 * 1024
+
+
+# The form's model gives the OpenAPI schema and the part names; the form itself is read part by part
+# below, its meta part through parse_estimate_meta (the one decoder of EstimateMeta).
+class EstimateMultipart(Message):
+    """The multipart form of ``POST /estimate``: the request JSON without its images, and the images as files."""
+
+    meta: EstimateMeta
+    depth: bytes = Field(description="16-bit PNG")
+    rgb: bytes | None = Field(default=None, description="8-bit PNG or JPEG")
+
+
+#: The body of ``POST /estimate`` by content type: what :func:`read_estimate_input` reads, and its schema.
+BODY_MODELS = {JSON: EstimateRequest, MULTIPART: EstimateMultipart}
+_PARTS = frozenset(EstimateMultipart.model_fields)
 
 
 def _max_objects(request: Request) -> int:

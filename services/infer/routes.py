@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, Request, Response
 from fastapi.responses import JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from services.infer.http_input import JSON, MULTIPART, read_estimate_input
+from services.infer.http_input import JSON, read_estimate_input
 from services.infer.problems import problem_responses
 from services.infer.schemas import LiveResponse, LoadStatus, ModelMetadata, ReadyResponse, TensorSpec
 from services.infer.service import InferenceService
@@ -34,15 +34,10 @@ def require_api_key(service: ServiceDep, credentials: BearerDep) -> None:
 
 router = APIRouter()
 
-ESTIMATE_BODY = {"requestBody": {"required": True, "content": {
-    JSON: {"schema": {"$ref": "#/components/schemas/EstimateRequest"}},
-    MULTIPART: {"schema": {"$ref": "#/components/schemas/EstimateMultipart"},
-                "encoding": {"meta": {"contentType": JSON}, "depth": {"contentType": "image/png"}}},
-}}}
 
-
+# The body is read by read_estimate_input, not by FastAPI: app.py adds its schema from its models.
 @router.post("/estimate", response_model=PoseEstimate, dependencies=[Depends(require_api_key)],
-             responses=problem_responses(400, 401, 408, 413, 415, 422, 503, 504), openapi_extra=ESTIMATE_BODY)
+             responses=problem_responses(400, 401, 408, 413, 415, 422, 503, 504))
 async def estimate(request: Request, service: ServiceDep) -> Response:
     """Estimate the 6D pose and size of every detection in an RGB-D frame (JSON or multipart)."""
     started = time.monotonic()

@@ -27,7 +27,6 @@ from shared.inference.errors import (
 from shared.inference.estimator import CropFn, Estimator
 from shared.inference.inputs import (
     DecodedFrame,
-    EstimateMeta,
     decode_frame_objects,
     decode_multipart,
     decode_request,
@@ -53,7 +52,7 @@ from shared.inference.watch import PoseTable
 
 __all__ = [
     "PROBLEM_JSON", "AnnouncementReloader", "BadInput", "BatchOutput", "CheckpointWatcher", "CropFn",
-    "DeadlineExceeded", "DecodedFrame", "EstimateMeta", "EstimateQueryable", "Estimator", "FrameStream",
+    "DeadlineExceeded", "DecodedFrame", "EstimateQueryable", "Estimator", "FrameStream",
     "InferenceError", "InferenceFailed", "InferenceMetrics", "InvalidInput", "LoadEvent", "MicroBatcher",
     "ModelFactory", "ModelIdentity", "ModelInfo", "ModelLoadError", "ModelRegistry", "NotReady", "Overloaded",
     "PayloadTooLarge", "PoseModel", "PosePublisher", "PoseTable", "Prediction", "Problem", "TorchPoseModel",

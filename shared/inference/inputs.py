@@ -10,34 +10,26 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Literal
 
 import numpy as np
-import orjson
-from pydantic import Field, ValidationError
 
 from shared.inference.errors import BadInput, InvalidInput
 from shared.inference.images import b64decode, check_color_image, decode_depth_png
-from shared.messages import SCHEMA_VERSION, Detection, EstimateRequest, Frame, Intrinsics
-from shared.messages.common import Message, validation_summary
+from shared.messages import (
+    Detection,
+    EstimateMeta,
+    EstimateRequest,
+    Frame,
+    Intrinsics,
+    MessageDecodeError,
+    decode_estimate_meta,
+    decode_estimate_request,
+)
+from shared.messages.common import check_object_count
 from shared.messages.keys import check_key_chunk
-
-NO_DETECTIONS = "detections are required: there is no 2D detector yet, so give at least one detection"
-_REQUEST_FIELDS = EstimateRequest.model_fields
-
-
-class EstimateMeta(Message):
-    """The ``meta`` part of a multipart ``POST /estimate``: the JSON request without its images,
-    with the depth scale as a top-level field (the images are the ``depth`` and ``rgb`` files)."""
-
-    schema_version: Literal[1] = SCHEMA_VERSION
-    camera_id: str = _REQUEST_FIELDS["camera_id"]
-    frame_id: str = _REQUEST_FIELDS["frame_id"]
-    stamp_ns: int = _REQUEST_FIELDS["stamp_ns"]
-    intrinsics: Intrinsics
-    depth_scale_m: float = Field(default=0.001, gt=0, le=1.0, description="metres per unit of the depth PNG")
-    detections: list[Detection] = _REQUEST_FIELDS["detections"]
 
 
 @dataclass(frozen=True)
@@ -63,49 +55,26 @@ class DecodedFrame:
     decode_ms: float
 
 
-def parse_json_object(body: bytes | str, what: str) -> dict[str, Any]:
-    """Strict JSON that is an object: no NaN, Infinity or numbers beyond a double (they would come back out
-    as invalid JSON). orjson, not the standard library: a 326 KB request parses in 1.6 ms instead of 4.8 ms,
-    which is most of the cost of refusing an oversized one."""
+@contextmanager
+def _inference_errors() -> Iterator[None]:
+    """Decode errors as the inference errors they answer with: 400 for bytes that are not JSON, 422 for
+    JSON that is not a valid message."""
     try:
-        raw = orjson.loads(body)
-    except orjson.JSONDecodeError as e:
-        raise BadInput(f"{what} is not valid JSON ({e})") from None
-    if not isinstance(raw, dict):
-        raise InvalidInput(f"{what} must be a JSON object, got a JSON {type(raw).__name__}")
-    return raw
-
-
-def check_object_count(count: int, max_objects: int | None, what: str) -> None:
-    """Refuse more objects than the server's limit before any of them costs work."""
-    if max_objects is not None and count > max_objects:
-        raise InvalidInput(f"{what} has {count} objects; this server takes at most {max_objects} "
-                           "(FSNET_MAX_OBJECTS)")
-
-
-def _validate(model: type[Message], raw: dict[str, Any], what: str, max_objects: int | None) -> Any:
-    if raw.get("schema_version", SCHEMA_VERSION) != SCHEMA_VERSION:
-        raise InvalidInput(f"{what} has schema_version {raw['schema_version']!r}; this service reads "
-                           f"version {SCHEMA_VERSION}")
-    detections = raw.get("detections")
-    if not detections:
-        raise InvalidInput(NO_DETECTIONS)
-    if isinstance(detections, list):  # counted before validation: 2000 detections cost nothing to refuse
-        check_object_count(len(detections), max_objects, what)
-    try:
-        return model.model_validate(raw)
-    except ValidationError as e:
-        raise InvalidInput(f"{what}: {validation_summary(e)}") from None
+        yield
+    except MessageDecodeError as e:
+        raise (BadInput if e.reason == "json" else InvalidInput)(e.detail) from None
 
 
 def parse_estimate_request(body: bytes | str, max_objects: int | None = None) -> EstimateRequest:
     """An :class:`EstimateRequest` from JSON bytes: 400 if not JSON, 422 if not a valid request or
     more than ``max_objects`` detections."""
-    return _validate(EstimateRequest, parse_json_object(body, "request body"), "request", max_objects)
+    with _inference_errors():
+        return decode_estimate_request(body, max_objects)
 
 
 def parse_estimate_meta(body: bytes | str, max_objects: int | None = None) -> EstimateMeta:
-    return _validate(EstimateMeta, parse_json_object(body, "meta part"), "meta", max_objects)
+    with _inference_errors():
+        return decode_estimate_meta(body, max_objects)
 
 
 def _objects(detections: list[Detection]) -> list[ObjectQuery]:
@@ -147,7 +116,8 @@ def decode_multipart(meta: EstimateMeta, depth_png: bytes, rgb: bytes | None) ->
 def decode_frame_objects(frame: Frame, max_objects: int | None = None) -> DecodedFrame:
     """A streamed frame with its annotated 2D boxes as the detections (422 above ``max_objects``)."""
     started = time.perf_counter()
-    check_object_count(len(frame.meta.objects), max_objects, f"frame {frame.meta.source_id}/{frame.meta.seq}")
+    with _inference_errors():
+        check_object_count(len(frame.meta.objects), max_objects, f"frame {frame.meta.source_id}/{frame.meta.seq}")
     objects = [ObjectQuery(o.category, 1.0, tuple(o.bbox_xyxy), o.instance_id) if o.bbox_xyxy is not None
                else ObjectQuery(o.category, 1.0, (0.0, 0.0, 0.0, 0.0), o.instance_id,
                                 error="not visible in the frame (no 2D box)")

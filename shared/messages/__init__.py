@@ -11,10 +11,12 @@ from shared.messages.pose import (
     ColorImage,
     DepthImage,
     Detection,
+    EstimateMeta,
     EstimateRequest,
     ObjectPose,
     PoseEstimate,
     TimingMs,
+    decode_estimate_meta,
     decode_estimate_request,
     decode_pose_estimate,
     encode_estimate_request,
@@ -24,9 +26,9 @@ from shared.messages.pose import (
 )
 
 __all__ = [
-    "REAL275_INTRINSICS", "SCHEMA_VERSION", "ColorImage", "DepthImage", "Detection", "EstimateRequest",
-    "Frame", "FrameMeta", "Intrinsics", "MessageDecodeError", "ModelAnnouncement", "ObjectAnnotation",
-    "ObjectPose", "PoseEstimate", "TimingMs", "decode_estimate_request", "decode_frame",
-    "decode_model_announcement", "decode_pose_estimate", "encode_estimate_request", "encode_frame",
+    "REAL275_INTRINSICS", "SCHEMA_VERSION", "ColorImage", "DepthImage", "Detection", "EstimateMeta",
+    "EstimateRequest", "Frame", "FrameMeta", "Intrinsics", "MessageDecodeError", "ModelAnnouncement",
+    "ObjectAnnotation", "ObjectPose", "PoseEstimate", "TimingMs", "decode_estimate_meta", "decode_estimate_request",
+    "decode_frame", "decode_model_announcement", "decode_pose_estimate", "encode_estimate_request", "encode_frame",
     "encode_model_announcement", "encode_pose_estimate", "failed_object_pose", "make_frame", "object_pose",
 ]

@@ -1,7 +1,8 @@
 """Pose estimation request and result: the body of ``POST /estimate`` and of the zenoh streams.
 
 - :class:`EstimateRequest` is the JSON request body of ``POST /estimate`` and the payload of a
-  query on ``fsnet/estimate``.
+  query on ``fsnet/estimate``; :class:`EstimateMeta` is the same request without its images, the
+  ``meta`` part of a multipart ``POST /estimate``.
 - :class:`PoseEstimate` is the HTTP 200 response body and, byte for byte, the JSON payload
   published on ``fsnet/poses/<camera_id>`` and the reply to ``fsnet/estimate``.
 
@@ -11,7 +12,7 @@ zenoh schema are the same objects and cannot drift apart.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import Field
@@ -27,11 +28,14 @@ from shared.messages.common import (
     Matrix3,
     Message,
     Vec3,
+    check_object_count,
     decode_json_message,
     encode_json_message,
 )
+from shared.messages.errors import MessageDecodeError
 
 PNG_BASE64_MAX = 64 * 1024 * 1024
+NO_DETECTIONS = "detections are required: there is no 2D detector yet, so give at least one detection"
 
 
 class DepthImage(Message):
@@ -63,6 +67,22 @@ class EstimateRequest(Message):
     rgb: ColorImage | None = None
     detections: list[Detection] = Field(min_length=1, max_length=MAX_OBJECTS, description=(
         "objects to estimate, at least one: there is no 2D detector yet, so detections are required"))
+
+
+_REQUEST_FIELDS = EstimateRequest.model_fields
+
+
+class EstimateMeta(Message):
+    """The ``meta`` part of a multipart ``POST /estimate``: the JSON request without its images,
+    with the depth scale as a top-level field (the images are the ``depth`` and ``rgb`` files)."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    camera_id: str = _REQUEST_FIELDS["camera_id"]
+    frame_id: str = _REQUEST_FIELDS["frame_id"]
+    stamp_ns: int = _REQUEST_FIELDS["stamp_ns"]
+    intrinsics: Intrinsics
+    depth_scale_m: float = Field(default=0.001, gt=0, le=1.0, description="metres per unit of the depth PNG")
+    detections: list[Detection] = _REQUEST_FIELDS["detections"]
 
 
 class ObjectPose(Message):
@@ -133,5 +153,27 @@ def encode_estimate_request(request: EstimateRequest) -> bytes:
     return encode_json_message(request)
 
 
-def decode_estimate_request(payload: bytes | bytearray | memoryview | str) -> EstimateRequest:
-    return decode_json_message(payload, EstimateRequest, "estimate request")
+WithDetections = TypeVar("WithDetections", EstimateRequest, EstimateMeta)
+
+
+def decode_estimate_request(payload: bytes | bytearray | memoryview | str,
+                            max_objects: int | None = None) -> EstimateRequest:
+    """Refused above ``max_objects`` detections (the server's limit), counted before any is validated."""
+    return _decode_with_detections(payload, EstimateRequest, "estimate request", max_objects)
+
+
+def decode_estimate_meta(payload: bytes | bytearray | memoryview | str, max_objects: int | None = None) -> EstimateMeta:
+    return _decode_with_detections(payload, EstimateMeta, "multipart meta", max_objects)
+
+
+def _decode_with_detections(payload: bytes | bytearray | memoryview | str, model: type[WithDetections], kind: str,
+                            max_objects: int | None) -> WithDetections:
+    def check_detections(raw: dict[str, Any]) -> None:
+        # On the raw list: 2000 detections cost nothing to refuse, and "none" gets its own explanation.
+        detections = raw.get("detections")
+        if not detections:
+            raise MessageDecodeError("fields", NO_DETECTIONS)
+        if isinstance(detections, list):
+            check_object_count(len(detections), max_objects, kind)
+
+    return decode_json_message(payload, model, kind, check_detections)

@@ -21,8 +21,9 @@ from shared.inference.images import (
     decode_depth_png,
     encode_depth_png,
 )
-from shared.inference.inputs import NO_DETECTIONS, decode_request
+from shared.inference.inputs import decode_request
 from shared.messages import REAL275_INTRINSICS, FrameMeta, ObjectAnnotation, make_frame
+from shared.messages.pose import NO_DETECTIONS
 
 W, H = 64, 48
 INTR = {"fx": 60.0, "fy": 60.0, "cx": 31.5, "cy": 23.5, "width": W, "height": H}

@@ -19,6 +19,7 @@ from shared.messages import (
     ModelAnnouncement,
     PoseEstimate,
     TimingMs,
+    decode_estimate_meta,
     decode_estimate_request,
     decode_frame,
     decode_model_announcement,
@@ -205,12 +206,26 @@ def test_bad_estimate_requests_name_the_field(body, where):
         decode_estimate_request(json.dumps({**base, **body}))
 
 
+def test_the_detections_are_counted_before_any_is_validated():
+    base = {"intrinsics": REAL275_INTRINSICS.model_dump(), "depth": {"png_base64": "AAAA"}}
+    teapots = [{"category": "teapot"}] * 5  # invalid: refused by their count before their fields
+    for decode, body in ((decode_estimate_request, base), (decode_estimate_meta, {"intrinsics": base["intrinsics"]})):
+        with pytest.raises(MessageDecodeError, match="has 5 objects; this server takes at most 4") as info:
+            decode(json.dumps({**body, "detections": teapots}), max_objects=4)
+        assert info.value.reason == "fields"
+        with pytest.raises(MessageDecodeError, match="detections.0.category"):
+            decode(json.dumps({**body, "detections": teapots}), max_objects=5)
+        with pytest.raises(MessageDecodeError, match="not valid JSON") as info:
+            decode(b'{"detections": [NaN]}')
+        assert info.value.reason == "json"
+
+
 def test_model_announcement_round_trip_and_errors():
     ann = ModelAnnouncement(name="fsnet", version="demo-step000010", step=10, preset="cpu", representation="fvr",
                             categories=["mug"], sha256="0" * 64, nbytes=1234, config_sha256="1" * 64,
                             weights_key="fsnet/models/fsnet/weights", created_ns=1)
     assert decode_model_announcement(encode_model_announcement(ann)) == ann
-    with pytest.raises(MessageDecodeError, match="not JSON"):
+    with pytest.raises(MessageDecodeError, match="not valid JSON"):
         decode_model_announcement(b"\xff\xfe")
     with pytest.raises(MessageDecodeError, match="JSON list"):
         decode_model_announcement(b"[]")

@@ -9,6 +9,7 @@ import numpy as np
 import orjson
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from shared.geometry.camera import intrinsics_matrix
 from shared.messages.errors import MessageDecodeError
 
 #: Version of every message schema in this build. A receiver refuses other versions.
@@ -58,8 +59,8 @@ class Intrinsics(Message):
         return self
 
     def matrix(self) -> np.ndarray:
-        """The 3x3 float64 matrix K."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+        """The 3x3 float64 matrix K (shared.geometry.camera.intrinsics_matrix)."""
+        return intrinsics_matrix(self.fx, self.fy, self.cx, self.cy)
 
 
 #: The NOCS REAL275 camera, the default everywhere a camera is needed.

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from shared.messages import (
+    EstimateMeta,
     EstimateRequest,
     FrameMeta,
     ModelAnnouncement,
@@ -39,7 +40,7 @@ def documented_fields(section: str) -> set[str]:
 @pytest.mark.parametrize("cls, section", [
     (FrameMeta, "`FrameMeta`:"), (ObjectAnnotation, "`ObjectAnnotation`:"),
     (EstimateRequest, "## EstimateRequest"), (PoseEstimate, "## PoseEstimate"),
-    (ObjectPose, "`ObjectPose`:"), (ModelAnnouncement, "## ModelAnnouncement"),
+    (ObjectPose, "`ObjectPose`:"), (ModelAnnouncement, "## ModelAnnouncement"), (EstimateMeta, "## EstimateMeta"),
 ])
 def test_every_field_is_documented(cls, section):
     assert documented_fields(section) == set(cls.model_fields)

@@ -9,7 +9,6 @@ imports none of them. Children run under shared.pipeline.supervisor (none outliv
 
 from __future__ import annotations
 
-import json
 import logging
 import socket
 import sys
@@ -25,7 +24,7 @@ from shared.pipeline.signals import stop_event_on_signals
 from shared.pipeline.status import PipelineStatus
 from shared.pipeline.supervisor import Supervisor
 from shared.security import generate_keypair
-from shared.train.checkpoint import TRAIN_STATE, latest_checkpoint
+from shared.train.checkpoint import latest_checkpoint, recorded_step
 from shared.transport.session import open_session
 from shared.transport.settings import ZenohSettings
 from shared.transport.subscribers import DecodingSubscriber
@@ -65,10 +64,7 @@ class UpPlan:
 
 def trained_steps(run_dir: Path) -> int:
     """The step of a run's newest checkpoint, 0 for a new run."""
-    latest = latest_checkpoint(run_dir)
-    if latest is None:
-        return 0
-    return int(json.loads((latest / TRAIN_STATE).read_text())["step"])
+    return recorded_step(latest_checkpoint(run_dir))
 
 
 def child_commands(plan: UpPlan, target_steps: int) -> dict[str, list[str]]:

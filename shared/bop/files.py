@@ -1,31 +1,28 @@
 """File I/O of BOP datasets: atomic writes, JSON in BOP's style, 8- and 16-bit PNGs.
 
-Every write goes to a temporary file in the same folder and is renamed into place, so a
-reader (or a resumed run) never sees a half-written file.
+Every write is :func:`shared.files.write_atomic`, so a reader (or a resumed run) never sees a
+half-written file. PNGs skip its fsyncs: a dataset has thousands, and at ~6 ms each (ext4) they
+would cost about a third of the renderer's throughput; a power cut can therefore leave an image
+empty, a kill cannot.
 """
 
 from __future__ import annotations
 
+import io
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from PIL import Image
 
+from shared.files import write_atomic
+
 #: zlib level of written PNGs: 1 is ~4x faster than PIL's default 6 and ~15% larger.
 PNG_COMPRESS_LEVEL = 1
 
 
-def _temp_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    tmp = _temp_path(path)
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+write_bytes_atomic = write_atomic  # the name shared/bop/writer.py imports
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
@@ -35,7 +32,7 @@ def write_json_atomic(path: Path, obj: Any) -> None:
         text = "{\n" + ",\n".join(lines) + "\n}\n"
     else:
         text = json.dumps(obj, indent=2, sort_keys=True) + "\n"
-    write_bytes_atomic(path, text.encode())
+    write_atomic(path, text)
 
 
 def read_json(path: Path) -> Any:
@@ -49,9 +46,9 @@ def read_json(path: Path) -> Any:
 
 def write_png_atomic(path: Path, image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> None:
     """Write (H, W) uint8/uint16 or (H, W, 3) uint8 as PNG (16-bit stays 16-bit); zlib level 0-9."""
-    tmp = _temp_path(path)
-    Image.fromarray(image).save(tmp, format="PNG", compress_level=compress_level)
-    os.replace(tmp, path)
+    png = io.BytesIO()
+    Image.fromarray(image).save(png, format="PNG", compress_level=compress_level)
+    write_atomic(path, png.getvalue(), durable=False)
 
 
 def read_image(path: Path) -> np.ndarray:

@@ -7,27 +7,32 @@ Files written under ``out_dir`` (docs/evaluation.md describes each):
 - ``accuracy_curves.png``, ``ap_curves.png``: accuracy / AP vs IoU, rotation and translation threshold.
 - ``overlays/<name>.png``: one per :class:`shared.evaluation.overlay.Overlay`.
 
-Every file is written to a temporary name and renamed into place, so that a report interrupted
-half way never leaves a truncated file under a final name.
+Every file is written with :func:`shared.files.write_atomic`, so that a report interrupted half
+way never leaves a truncated file under a final name.
 """
 
 from __future__ import annotations
 
+import io
 import json
-import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from shared.evaluation.overlay import Overlay, draw_overlay
 from shared.evaluation.plots import plot_curves
 from shared.evaluation.table import markdown_report
+from shared.files import write_atomic
 
 
-def _atomic(path: Path, write: Callable[[Path], object]) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp")
-    write(tmp)
-    os.replace(tmp, path)
+def _write(path: Path, data: bytes | str) -> Path:
+    write_atomic(path, data)
     return path
+
+
+def _png(draw: Callable[[io.BytesIO], object]) -> bytes:
+    buffer = io.BytesIO()
+    draw(buffer)
+    return buffer.getvalue()
 
 
 def write_report(summary: dict, out_dir: str | Path, overlays: Iterable[Overlay] = (),
@@ -54,16 +59,16 @@ def write_report(summary: dict, out_dir: str | Path, overlays: Iterable[Overlay]
     out.mkdir(parents=True, exist_ok=True)
     text = json.dumps(summary, indent=1, allow_nan=False, ensure_ascii=False) + "\n"
     paths = [
-        _atomic(out / "metrics.json", lambda p: p.write_text(text, encoding="utf-8")),
-        _atomic(out / "metrics.md", lambda p: p.write_text(markdown_report(summary, title), encoding="utf-8")),
+        _write(out / "metrics.json", text),
+        _write(out / "metrics.md", markdown_report(summary, title)),
     ]
     if summary["categories"]:
         for kind in ("accuracy", "ap"):
-            paths.append(_atomic(out / f"{kind}_curves.png",
-                                 lambda p, k=kind: plot_curves(summary, p, kind=k)))
+            paths.append(_write(out / f"{kind}_curves.png", _png(lambda f, k=kind: plot_curves(summary, f, kind=k))))
     if overlays:
         (out / "overlays").mkdir(exist_ok=True)
     for overlay in overlays:
         image = draw_overlay(overlay)
-        paths.append(_atomic(out / "overlays" / f"{overlay.name}.png", lambda p, im=image: im.save(p, format="PNG")))
+        png = _png(lambda f, im=image: im.save(f, format="PNG"))
+        paths.append(_write(out / "overlays" / f"{overlay.name}.png", png))
     return paths

@@ -16,7 +16,8 @@ import sys
 from pathlib import Path
 
 from shared.experiments import EXPERIMENTS
-from shared.experiments.report import RESULTS_JSON, RESULTS_MD, write_atomic
+from shared.experiments.report import RESULTS_JSON, RESULTS_MD
+from shared.files import write_atomic
 
 #: The hand-written conclusions; GitHub shows it when the folder is opened.
 CONCLUSIONS_MD = "README.md"

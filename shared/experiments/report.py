@@ -5,9 +5,9 @@ Figures are drawn with matplotlib's object API on an Agg canvas (no display, no 
 
 from __future__ import annotations
 
+import io
 import json
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 
 from shared.experiments.config import ExperimentSettings
 from shared.experiments.runner import RunResult
+from shared.files import write_atomic, write_json_atomic
 from shared.train.config import jsonable
 
 RESULTS_MD = "results.md"
@@ -83,15 +84,6 @@ def runs_table(results: dict[str, RunResult]) -> str:
     return markdown_table(["run", "seed", "steps", "train frames", "train (min)", "samples/s", "eval (s)"], rows)
 
 
-def write_atomic(path: Path, data: str | bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    if isinstance(data, bytes):
-        tmp.write_bytes(data)
-    else:
-        tmp.write_text(data)
-    os.replace(tmp, path)
-
-
 def write_report(settings: ExperimentSettings, title: str, body: str, figure: Figure,
                  results: dict[str, RunResult], extra: dict | None = None) -> ExperimentReport:
     """``results.md`` (title, provenance, ``body``, the runs), ``<experiment>.png`` and ``results.json``."""
@@ -101,12 +93,12 @@ def write_report(settings: ExperimentSettings, title: str, body: str, figure: Fi
     markdown = out / RESULTS_MD
     text = (f"# {title}\n\n{provenance(settings, results)}\n{body.rstrip()}\n\n![{settings.experiment}]({plot.name})"
             f"\n\n## Runs\n\n{runs_table(results)}")
-    tmp_plot = plot.with_name(f".{plot.stem}.tmp-{os.getpid()}.png")
-    figure.savefig(tmp_plot)
-    os.replace(tmp_plot, plot)
+    png = io.BytesIO()
+    figure.savefig(png, format="png")
+    write_atomic(plot, png.getvalue())
     write_atomic(markdown, text)
     payload = {"experiment": settings.experiment, "settings": json.loads(settings.to_json()),
                "runs": {name: r.__dict__ for name, r in results.items()}, **jsonable(extra or {})}
     path = out / RESULTS_JSON
-    write_atomic(path, json.dumps(payload, indent=2, sort_keys=True) + "\n")
+    write_json_atomic(path, payload)
     return ExperimentReport(markdown=markdown, plot=plot, json=path, results=results)

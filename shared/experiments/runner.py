@@ -45,7 +45,8 @@ from shared.evaluation.run import evaluate_checkpoint
 from shared.experiments.config import ExperimentSettings, RunSpec
 from shared.experiments.data import load_training_frames
 from shared.experiments.figures import compact_figures
-from shared.train.checkpoint import latest_checkpoint
+from shared.files import write_atomic, write_json_atomic
+from shared.train.checkpoint import latest_checkpoint, recorded_step
 from shared.train.distributed import DistInfo
 from shared.train.loop import Trainer
 from shared.train.sources import BatchSource
@@ -102,12 +103,6 @@ def run_dir(settings: ExperimentSettings, spec: RunSpec) -> Path:
     return Path(settings.out) / "runs" / spec.name
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def load_result(settings: ExperimentSettings, spec: RunSpec) -> RunResult | None:
     path = run_dir(settings, spec) / RESULT_JSON
     return RunResult.from_json(path.read_text()) if path.is_file() else None
@@ -125,7 +120,7 @@ def prepare_experiment(settings: ExperimentSettings) -> None:
         if differing:
             raise SpecMismatchError(f"{out} holds a {old.get('experiment')} experiment with other settings "
                                     f"({', '.join(differing)} differ); use another --out or the same settings")
-    _write_atomic(path, settings.to_json())
+    write_atomic(path, settings.to_json())
 
 
 def prepare_run(settings: ExperimentSettings, spec: RunSpec) -> Path:
@@ -141,14 +136,8 @@ def prepare_run(settings: ExperimentSettings, spec: RunSpec) -> Path:
                                     f"--out (or delete that run folder to retrain it)")
         return folder
     folder.mkdir(parents=True, exist_ok=True)
-    _write_atomic(path, spec.to_json())
+    write_atomic(path, spec.to_json())
     return folder
-
-
-def _checkpoint_step(path: Path | None) -> int:
-    if path is None:
-        return 0
-    return int(json.loads((path / "train_state.json").read_text())["step"])
 
 
 def _segments(folder: Path) -> list[dict[str, Any]]:
@@ -164,7 +153,7 @@ def execute_run(settings: ExperimentSettings, spec: RunSpec, device: str, stop: 
         return done
     train_dir = folder / TRAIN_DIR
     latest = latest_checkpoint(train_dir)
-    if _checkpoint_step(latest) < spec.train.steps:
+    if recorded_step(latest) < spec.train.steps:
         latest = _train(settings, spec, device, stop, folder, latest)
         if latest is None:
             return None
@@ -180,12 +169,12 @@ def execute_run(settings: ExperimentSettings, spec: RunSpec, device: str, stop: 
     segments = _segments(folder)
     rates = [s["samples_per_s"] for s in segments if s.get("samples_per_s") is not None
              and math.isfinite(s["samples_per_s"])]
-    result = RunResult(name=spec.name, tags=dict(spec.tags), step=_checkpoint_step(latest),
+    result = RunResult(name=spec.name, tags=dict(spec.tags), step=recorded_step(latest),
                        train_wall_s=sum(s["wall_s"] for s in segments), eval_wall_s=time.perf_counter() - started,
                        samples_per_s=rates[-1] if rates else None,
                        train_frames=segments[-1]["train_frames"] if segments else 0,
                        checkpoint=str(latest), figures=figures)
-    _write_atomic(folder / RESULT_JSON, result.to_json())
+    write_atomic(folder / RESULT_JSON, result.to_json())
     mean = figures.get("test", next(iter(figures.values()), {})).get("mean") or {}
     log.info("%s: done, mean rotation error %s deg", spec.name, (mean.get("errors") or {}).get("rot_err_deg_mean"))
     return result
@@ -201,7 +190,7 @@ def _train(settings: ExperimentSettings, spec: RunSpec, device: str, stop: threa
     if source.add_frames(frames) == 0:
         raise ValueError(f"{spec.name}: none of the {len(frames)} training frames has a usable object")
     dist = DistInfo(rank=0, world_size=1, local_rank=0, device=torch.device(device), backend=None)
-    start_step = _checkpoint_step(latest)
+    start_step = recorded_step(latest)
     log.info("%s: training steps %d..%d on %s (%d frames)", spec.name, start_step, spec.train.steps, device,
              len(frames))
     started = time.perf_counter()
@@ -211,7 +200,7 @@ def _train(settings: ExperimentSettings, spec: RunSpec, device: str, stop: threa
     segment = {"from_step": start_step, "to_step": result.step, "wall_s": time.perf_counter() - started,
                "samples_per_s": result.samples_per_s, "device": device, "pid": os.getpid(),
                "train_frames": len(frames)}
-    _write_atomic(folder / TIMING_JSON, json.dumps({"segments": [*_segments(folder), segment]}, indent=2) + "\n")
+    write_json_atomic(folder / TIMING_JSON, {"segments": [*_segments(folder), segment]})
     if result.stopped_early:
         log.info("%s: stopped at step %d (checkpointed); rerun to resume", spec.name, result.step)
         return None

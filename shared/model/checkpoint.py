@@ -18,16 +18,16 @@ config asks for. From a file, the weights' safetensors header is compared before
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
 from safetensors import SafetensorError, safe_open
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save
 from torch.overrides import TorchFunctionMode
 
 import shared
+from shared.files import write_atomic
 from shared.messages.model import MAX_WEIGHTS_BYTES  # one limit for the weights a model may have, everywhere
 from shared.model.config import FSNetConfig
 from shared.model.fsnet import FSNet
@@ -178,22 +178,13 @@ def _header_specs(weights: Path) -> dict[str, TensorSpec]:
         raise ModelCheckpointError(f"{weights}: not a valid safetensors file ({exc})") from exc
 
 
-def _atomic_write(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    write(tmp)
-    with open(tmp, "rb+") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def save_model(directory: str | Path, model: FSNet, **metadata: Any) -> Path:
     """Write ``model.safetensors`` and ``model.json`` into ``directory`` (each file atomically); returns it."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    state = model_state(model)
-    text = json.dumps(model_json(model, **metadata), indent=2, sort_keys=True) + "\n"
-    _atomic_write(directory / MODEL_WEIGHTS, lambda p: save_file(state, str(p)))
-    _atomic_write(directory / MODEL_JSON, lambda p: p.write_text(text))
+    text = json.dumps(model_json(model, **metadata), indent=2, sort_keys=True) + "\n"  # fails before any write
+    write_atomic(directory / MODEL_WEIGHTS, save(model_state(model)))
+    write_atomic(directory / MODEL_JSON, text)
     return directory
 
 

@@ -28,7 +28,6 @@ import hashlib
 import json
 import os
 import re
-import secrets
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +36,8 @@ from typing import Any
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
+
+from shared.files import fsync_dir, temp_path, write_atomic
 
 CHECKPOINTS_DIR = "checkpoints"
 LATEST = "LATEST"
@@ -63,6 +64,13 @@ def checkpoint_step(path: Path) -> int | None:
     return int(match.group(1)) if match else None
 
 
+def recorded_step(checkpoint: Path | None) -> int:
+    """The step a checkpoint folder's ``train_state.json`` records; 0 for no checkpoint (a new run)."""
+    if checkpoint is None:
+        return 0
+    return int(json.loads((Path(checkpoint) / TRAIN_STATE).read_text())["step"])
+
+
 def step_dirs(run_dir: Path) -> list[Path]:
     """A run's ``step-N`` folders (complete or not), oldest step first."""
     root = Path(run_dir) / CHECKPOINTS_DIR
@@ -70,14 +78,6 @@ def step_dirs(run_dir: Path) -> list[Path]:
         return []
     steps = [(step, p) for p in root.iterdir() if (step := checkpoint_step(p)) is not None and p.is_dir()]
     return [p for _, p in sorted(steps)]
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -174,7 +174,7 @@ def save_checkpoint(run_dir: Path, step: int, model_state: dict[str, torch.Tenso
     final = root / step_dir_name(step)
     # A fresh name every time: a restarted process (pid 1 again in a container) never reuses a
     # temporary folder that LATEST may still point at.
-    tmp = root / f".{final.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
+    tmp = temp_path(final)
     try:
         tmp.mkdir()
         _write_files(tmp, step, model_state, model_json, optimizer, train_state)
@@ -198,7 +198,7 @@ def _write_files(folder: Path, step: int, model_state: dict[str, torch.Tensor], 
         _save_tensors(folder / OPTIMIZER_WEIGHTS, opt_tensors)
         state["optimizer"] = opt_rest
     _write_json(folder / TRAIN_STATE, state)
-    _fsync_dir(folder)
+    fsync_dir(folder)
 
 
 def _move_into_place(root: Path, tmp: Path, final: Path) -> None:
@@ -217,13 +217,7 @@ def _move_into_place(root: Path, tmp: Path, final: Path) -> None:
 
 
 def _point_latest(root: Path, name: str) -> None:
-    latest_tmp = root / f".{LATEST}.tmp-{os.getpid()}"
-    try:
-        latest_tmp.write_text(name + "\n")
-        os.replace(latest_tmp, root / LATEST)
-    finally:
-        latest_tmp.unlink(missing_ok=True)
-    _fsync_dir(root)
+    write_atomic(root / LATEST, name + "\n")
 
 
 def _latest_name(root: Path) -> str | None:

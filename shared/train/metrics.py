@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
-import os
 from pathlib import Path
+
+from shared.files import write_atomic
 
 METRICS_CSV = "metrics.csv"
 LOSS_PNG = "loss.png"
@@ -29,13 +31,12 @@ class MetricsLog:
             self._rewrite(kept)
 
     def _rewrite(self, rows: list[dict[str, str]]) -> None:
-        tmp = self.path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as f:
-            if self._fields:
-                writer = csv.DictWriter(f, fieldnames=self._fields)
-                writer.writeheader()
-                writer.writerows(rows)
-        os.replace(tmp, self.path)
+        text = io.StringIO(newline="")
+        if self._fields:
+            writer = csv.DictWriter(text, fieldnames=self._fields)
+            writer.writeheader()
+            writer.writerows(rows)
+        write_atomic(self.path, text.getvalue())
 
     def append(self, row: dict[str, float | int | str]) -> None:
         if self._fields is None:
@@ -82,8 +83,8 @@ def plot_losses(run_dir: Path, rows: list[dict[str, float]]) -> Path | None:
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
     out = Path(run_dir) / LOSS_PNG
-    tmp = out.with_suffix(".tmp.png")
-    fig.savefig(tmp)
+    png = io.BytesIO()
+    fig.savefig(png, format="png")
     plt.close(fig)
-    os.replace(tmp, out)
+    write_atomic(out, png.getvalue())
     return out

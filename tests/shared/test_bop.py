@@ -136,7 +136,7 @@ def test_resume_skips_complete_scenes_and_redoes_an_interrupted_one(backend, tmp
     assert (report.skipped, report.written) == (2, 1)
     assert (scene0 / "rgb" / "000000.png").stat().st_mtime_ns == stamp, "finished scenes are not rewritten"
     assert len(BopReader(tmp_path, "test")) == 3
-    assert not list(tmp_path.rglob(".*.tmp")), "no temporary files left behind"
+    assert not list(tmp_path.rglob(".*.tmp-*")), "no temporary files left behind"
 
 
 def test_other_settings_into_the_same_split_are_refused(tmp_path):

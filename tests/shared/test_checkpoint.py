@@ -18,6 +18,7 @@ from shared.train.checkpoint import (
     CheckpointError,
     latest_checkpoint,
     load_checkpoint,
+    recorded_step,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -65,6 +66,7 @@ def test_round_trip_restores_weights_optimizer_and_rng(tmp_path):
     assert np.array_equal(np_rng2.random(4), expected_np)
     assert torch.equal(torch.rand(3, generator=torch_gen2), expected_torch)
     assert loaded.train_state["step"] == 30 and loaded.model_json == {"preset": "test"}
+    assert recorded_step(saved.path) == 30 and recorded_step(None) == 0
 
 
 def test_keep_last_k_and_latest(tmp_path):

@@ -80,7 +80,7 @@ def test_write_report_writes_every_file_and_json_round_trips(tmp_path):
     assert any(line.startswith("| **mean** | 6 |") for line in md.splitlines())
     with Image.open(tmp_path / "accuracy_curves.png") as im:
         assert im.format == "PNG" and im.width > 1000
-    assert not list(tmp_path.rglob("*.tmp"))
+    assert not list(tmp_path.rglob(".*.tmp-*"))
 
 
 def test_docs_list_every_summary_key():

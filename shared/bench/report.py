@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 from pathlib import Path
 from typing import Any
+
+from shared.files import write_json_atomic
 
 
 def machine_description() -> dict[str, Any]:
@@ -15,13 +16,11 @@ def machine_description() -> dict[str, Any]:
 
 
 def write_json(path: Path | None, figures: dict[str, Any]) -> None:
-    """Write ``figures`` as one flat JSON object (atomically: a temp file, then a rename)."""
+    """Write ``figures`` as one flat JSON object (shared.files.write_json_atomic)."""
     if path is None:
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
+    write_json_atomic(path, figures)
 
 
 def percentile_ms(latencies_s: list[float], q: float) -> float:

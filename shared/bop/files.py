@@ -22,10 +22,9 @@ from shared.files import write_atomic
 PNG_COMPRESS_LEVEL = 1
 
 
-write_bytes_atomic = write_atomic  # the name shared/bop/writer.py imports
 
 
-def write_json_atomic(path: Path, obj: Any) -> None:
+def write_bop_json(path: Path, obj: Any) -> None:
     """JSON with sorted keys; a dict of per-image entries gets one image per line, like BOP's files."""
     if isinstance(obj, dict) and obj and all(isinstance(v, (list, dict)) for v in obj.values()):
         lines = [f"  {json.dumps(str(k))}: {json.dumps(v, sort_keys=True)}" for k, v in obj.items()]
@@ -69,5 +68,4 @@ def read_image(path: Path) -> np.ndarray:
         raise ValueError(f"cannot read image {path} ({e})") from None
 
 
-__all__ = ["PNG_COMPRESS_LEVEL", "read_image", "read_json", "write_bytes_atomic", "write_json_atomic",
-           "write_png_atomic"]
+__all__ = ["PNG_COMPRESS_LEVEL", "read_image", "read_json", "write_bop_json", "write_png_atomic"]

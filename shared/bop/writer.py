@@ -31,8 +31,9 @@ import numpy as np
 
 import shared
 from shared.bop import layout
-from shared.bop.files import read_json, write_bytes_atomic, write_json_atomic, write_png_atomic
+from shared.bop.files import read_json, write_bop_json, write_png_atomic
 from shared.bop.models import model_info, model_ply_bytes
+from shared.files import write_atomic
 from shared.messages import Intrinsics
 from shared.render.frames import RenderedView
 from shared.render.scene import Scene
@@ -73,7 +74,7 @@ def claim_folder(root: Path) -> None:
     check_folder(root)
     if not (root / DATASET_MARKER).is_file():
         root.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(root / DATASET_MARKER, {"written_by": "fsnet", "version": shared.__version__})
+        write_bop_json(root / DATASET_MARKER, {"written_by": "fsnet", "version": shared.__version__})
 
 
 def _written_before_the_marker(root: Path) -> bool:
@@ -124,7 +125,7 @@ class BopWriter:
         self._check_generation(generation)
         camera_json = self.root / layout.CAMERA_JSON
         if not camera_json.exists():
-            write_json_atomic(camera_json, {"fx": intrinsics.fx, "fy": intrinsics.fy, "cx": intrinsics.cx,
+            write_bop_json(camera_json, {"fx": intrinsics.fx, "fy": intrinsics.fy, "cx": intrinsics.cx,
                                             "cy": intrinsics.cy, "width": intrinsics.width,
                                             "height": intrinsics.height, "depth_scale": depth_scale_mm})
         ids_path = self.root / layout.MODELS_DIR / layout.MODEL_IDS_JSON
@@ -147,7 +148,7 @@ class BopWriter:
                     f"({', '.join(differing) or 'depth scale / format'} differ); use another --out or "
                     f"the same settings to resume")
         else:
-            write_json_atomic(path, record)
+            write_bop_json(path, record)
 
     def scene_path(self, scene_id: int) -> Path:
         return layout.scene_dir(self.root, self.split, scene_id)
@@ -164,15 +165,15 @@ class BopWriter:
             if shape.mesh_id in self._obj_ids:
                 continue
             obj_id = len(self._obj_ids) + 1
-            write_bytes_atomic(layout.model_path(self.root, obj_id), model_ply_bytes(shape))
+            write_atomic(layout.model_path(self.root, obj_id), model_ply_bytes(shape))
             self._models_info[str(obj_id)] = model_info(shape)
             self._obj_ids[shape.mesh_id] = obj_id
             new = True
         if new:
             models = self.root / layout.MODELS_DIR
-            write_json_atomic(models / layout.MODELS_INFO_JSON,
+            write_bop_json(models / layout.MODELS_INFO_JSON,
                               dict(sorted(self._models_info.items(), key=lambda kv: int(kv[0]))))
-            write_json_atomic(models / layout.MODEL_IDS_JSON, self._obj_ids)
+            write_bop_json(models / layout.MODEL_IDS_JSON, self._obj_ids)
 
     # --- scenes -----------------------------------------------------------------------
 
@@ -195,10 +196,10 @@ class BopWriter:
             scene_camera[str(im)], scene_gt[str(im)], scene_gt_info[str(im)], scene_fsnet[str(im)] = (
                 self._write_view(path, scene, view))
             count += 1
-        write_json_atomic(path / layout.SCENE_CAMERA_JSON, scene_camera)
-        write_json_atomic(path / layout.SCENE_GT_INFO_JSON, scene_gt_info)
-        write_json_atomic(path / layout.SCENE_FSNET_JSON, scene_fsnet)
-        write_json_atomic(path / layout.SCENE_GT_JSON, scene_gt)  # last: marks the scene complete
+        write_bop_json(path / layout.SCENE_CAMERA_JSON, scene_camera)
+        write_bop_json(path / layout.SCENE_GT_INFO_JSON, scene_gt_info)
+        write_bop_json(path / layout.SCENE_FSNET_JSON, scene_fsnet)
+        write_bop_json(path / layout.SCENE_GT_JSON, scene_gt)  # last: marks the scene complete
         return count
 
     def _write_view(self, path: Path, scene: Scene, view: RenderedView) -> tuple[Any, Any, Any, Any]:

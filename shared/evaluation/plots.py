@@ -9,7 +9,7 @@ matplotlib's object API on an Agg canvas, so it needs no display and touches no 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
+from typing import BinaryIO, Literal
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -22,7 +22,8 @@ _PANELS = (("iou", "3D IoU threshold"), ("rot_deg", "rotation error threshold (Â
            ("trans_cm", "translation error threshold (cm)"))
 
 
-def plot_curves(summary: dict, path: Path, kind: Literal["accuracy", "ap"] = "accuracy") -> Path:
+def plot_curves(summary: dict, path: Path | BinaryIO, kind: Literal["accuracy", "ap"] = "accuracy"
+                ) -> Path | BinaryIO:
     """Write the three-panel PNG of ``kind`` curves of a summary to ``path``; returns ``path``."""
     fig = Figure(figsize=(13.5, 4.2), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)

@@ -16,15 +16,15 @@ as the paper does ("for symmetric objects we only use L*").
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 from pathlib import Path
 
 from shared.experiments.config import Budget, ExperimentSettings, RunSpec
 from shared.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value
-from shared.experiments.report import ExperimentReport, markdown_table, new_figure, write_atomic, write_report
+from shared.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
 from shared.experiments.runner import RunResult, run_specs
+from shared.files import write_json_atomic
 from shared.model.config import RotationConfig
 
 EXPERIMENT = "fvr-search"
@@ -138,7 +138,7 @@ def run_fvr_search(settings: ExperimentSettings, stop: threading.Event | None = 
                               "test_rot_err_deg": mean_rotation_error(baseline, "test")},
                  "per_stage": {k: v.tags[k] for k, v in chosen.items()}}
     Path(settings.out).mkdir(parents=True, exist_ok=True)
-    write_atomic(Path(settings.out) / SELECTION_JSON, json.dumps(selection, indent=2, sort_keys=True) + "\n")
+    write_json_atomic(Path(settings.out) / SELECTION_JSON, selection)
 
     headers = ["Method", *[c.capitalize() for c in PAPER_CATEGORY_ORDER], "Average"]
     s = selection["selected"]

@@ -236,6 +236,8 @@ def _prune(root: Path, keep_last: int) -> None:
     for stale in [*root.glob(".step-*.tmp-*"), *root.glob(".step-*.old-*")]:  # left by a killed process
         if stale.name != latest:
             shutil.rmtree(stale, ignore_errors=True)
+    for stale_pointer in root.glob(f".{LATEST}.tmp-*"):  # a LATEST write cut short by a kill
+        stale_pointer.unlink(missing_ok=True)
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:

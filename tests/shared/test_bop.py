@@ -10,7 +10,7 @@ from PIL import Image
 
 from shared.bop import BopReader, ObjectMapping, layout, load_category_map, read_bop_frames
 from shared.bop.dataset import write_dataset
-from shared.bop.files import write_json_atomic, write_png_atomic
+from shared.bop.files import write_bop_json, write_png_atomic
 from shared.bop.writer import DATASET_MARKER, BopWriter, DatasetFolderError, DatasetMismatchError
 from shared.categories import CATEGORIES
 from shared.geometry import box_corners_cam, quaternion_xyzw_to_matrix
@@ -172,13 +172,13 @@ def write_public_dataset(root, R_m2c, t_m2c_mm, model_min_mm, model_size_mm):
     for sub in ("rgb", "depth", "mask_visib"):
         (scene / sub).mkdir(parents=True)
     (root / "models").mkdir(parents=True)
-    write_json_atomic(root / "models" / "models_info.json", {"7": {
+    write_bop_json(root / "models" / "models_info.json", {"7": {
         "diameter": 100.0, "min_x": model_min_mm[0], "min_y": model_min_mm[1], "min_z": model_min_mm[2],
         "size_x": model_size_mm[0], "size_y": model_size_mm[1], "size_z": model_size_mm[2]}})
-    write_json_atomic(scene / "scene_camera.json", {"0": {"cam_K": INTR.matrix().reshape(-1).tolist(),
+    write_bop_json(scene / "scene_camera.json", {"0": {"cam_K": INTR.matrix().reshape(-1).tolist(),
                                                           "depth_scale": 1.0}})
-    write_json_atomic(scene / "scene_gt_info.json", {"0": [{"visib_fract": 0.75}, {"visib_fract": 1.0}]})
-    write_json_atomic(scene / "scene_gt.json", {"0": [
+    write_bop_json(scene / "scene_gt_info.json", {"0": [{"visib_fract": 0.75}, {"visib_fract": 1.0}]})
+    write_bop_json(scene / "scene_gt.json", {"0": [
         {"obj_id": 7, "cam_R_m2c": R_m2c.reshape(-1).tolist(), "cam_t_m2c": list(t_m2c_mm)},
         {"obj_id": 9, "cam_R_m2c": np.eye(3).reshape(-1).tolist(), "cam_t_m2c": [0, 0, 800]}]})
     write_png_atomic(scene / "rgb" / "000000.png", np.full((INTR.height, INTR.width, 3), 90, np.uint8))

@@ -78,6 +78,16 @@ def test_keep_last_k_and_latest(tmp_path):
     assert latest_checkpoint(tmp_path).name == "step-000040"
 
 
+def test_leftovers_of_a_killed_write_are_cleaned_up(tmp_path):
+    model, opt = tiny_model_and_optimizer()
+    root = tmp_path / CHECKPOINTS_DIR
+    root.mkdir()
+    (root / ".LATEST.tmp-4242-0123abcd").write_text("step-000009\n")  # a LATEST write cut short by a kill
+    (root / ".step-000009.tmp-4242-0123abcd").mkdir()  # a checkpoint folder cut short
+    save_checkpoint(tmp_path, 10, model.state_dict(), {}, opt, {}, keep_last=2)
+    assert sorted(p.name for p in root.iterdir()) == ["LATEST", "step-000010"]
+
+
 def test_missing_and_incomplete_checkpoints(tmp_path):
     assert latest_checkpoint(tmp_path) is None
     (tmp_path / "half").mkdir()

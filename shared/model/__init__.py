@@ -14,7 +14,6 @@ from shared.model.checkpoint import (
     save_model,
 )
 from shared.model.config import (
-    REPRESENTATIONS,
     EncoderConfig,
     FSNetConfig,
     HeadsConfig,
@@ -24,7 +23,13 @@ from shared.model.config import (
 from shared.model.fsnet import FSNet, FSNetOutput
 from shared.model.losses import BATCH_KEYS, fsnet_loss
 from shared.model.presets import PRESETS, cpu_config, paper_config, preset_config
-from shared.model.representations import RotationRepresentation, make_representation
+from shared.model.representations import (
+    REPRESENTATIONS,
+    RotationRepresentation,
+    make_representation,
+    register_representation,
+    representation_forms,
+)
 
 __all__ = [
     "BATCH_KEYS",
@@ -49,5 +54,7 @@ __all__ = [
     "model_state",
     "paper_config",
     "preset_config",
+    "register_representation",
+    "representation_forms",
     "save_model",
 ]

@@ -22,12 +22,11 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 from shared.categories import CATEGORIES, MEAN_SIZE_M, SYMMETRIC_ABOUT_Y
+from shared.model.representations import representation_class
 
 if TYPE_CHECKING:
     from shared.model.fsnet import FSNet
 
-RepresentationName = Literal["fvr", "r6d", "quaternion", "euler", "axis_angle", "matrix", "corners"]
-REPRESENTATIONS: tuple[str, ...] = typing.get_args(RepresentationName)
 EncoderKind = Literal["3dgc", "pointnet"]
 ENCODERS: tuple[str, ...] = typing.get_args(EncoderKind)
 CONFIG_FORMAT_VERSION = 1
@@ -82,10 +81,11 @@ class RotationConfig:
     ``fvr``: the flexible vector-based rotation: the green vector ``L_g R Q e_y`` and the red vector
     ``L_r R Q e_x`` with ``Q = Rx(theta_r) Ry(theta_g)``, each predicted as a start and an end point.
     ``r6d`` is FVR's special case (fixed zero start points, theta = 0, L = 1). ``decoupled`` gives each
-    sub-term its own decoder, as in the paper's table (matrix and corners exist only joint).
+    sub-term its own decoder, as in the paper's table. ``name`` is one of
+    :data:`shared.model.representations.REPRESENTATIONS`, whose classes say which forms exist.
     """
 
-    name: RepresentationName = "fvr"
+    name: str = "fvr"
     decoupled: bool = True
     theta_r_deg: float = 0.0  # green vector's rotation about the red vector
     theta_g_deg: float = 0.0  # red vector's rotation about the green vector
@@ -162,10 +162,7 @@ def validate(config: FSNetConfig) -> None:
     enc = config.encoder
     if enc.kind not in ENCODERS:
         raise ValueError(f"unknown encoder kind {enc.kind!r}; one of {ENCODERS}")
-    if config.rotation.name not in REPRESENTATIONS:
-        raise ValueError(f"unknown rotation representation {config.rotation.name!r}; one of {REPRESENTATIONS}")
-    if config.rotation.decoupled and config.rotation.name in ("matrix", "corners"):
-        raise ValueError(f"the {config.rotation.name} representation exists only in joint form (decoupled=False)")
+    representation_class(config.rotation)
     _check_names(config)
     if len(config.mean_size_m) != len(config.categories):
         raise ValueError("mean_size_m needs one (x, y, z) per category")

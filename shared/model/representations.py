@@ -10,6 +10,9 @@ CONVENTIONS
   canonical member of the symmetry class (``symmetric_canonical_rotation``), which is defined.
 - ``decode`` recovers a proper rotation from any raw prediction (noisy, unnormalised, non-orthogonal
   vectors); categories symmetric about Y use the green vector only.
+- :data:`REPRESENTATIONS` is the registry: a class decorated with :func:`register_representation` is
+  buildable by its ``name`` from any config (model.json included), and every list of representations
+  (config validation, the tests, the rotation study) walks it. docs/model.md says how to add one.
 - FVR canonical vectors (object frame): ``a_g = L_g Q e_y``, ``a_r = L_r Q e_x`` with
   ``Q = Rx(theta_r) Ry(theta_g)`` (docs/model.md derives this from the paper's definition). Their
   camera-frame images ``R a_g`` and ``R a_r`` are the green and red vectors.
@@ -19,11 +22,11 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
 
-from shared.model.config import RotationConfig
 from shared.model.rotation_ops import (
     axis_angle_to_matrix,
     euler_zyx_to_matrix,
@@ -38,19 +41,31 @@ from shared.model.rotation_ops import (
     symmetric_canonical_rotation,
 )
 
+if TYPE_CHECKING:
+    from shared.model.config import RotationConfig
+
 _EPS = 1e-12
 
 
 class RotationRepresentation(ABC):
-    """One rotation representation. ``symmetric_category`` is (n_categories,) bool, in category order."""
+    """One rotation representation. ``symmetric_category`` is (n_categories,) bool, in category order.
 
-    name: str
-    groups: tuple[int, ...]
-    has_vectors = False  # predicts green/red vectors (FVR, R6D)
+    ``joint_groups`` and ``decoupled_groups`` split the raw prediction into the parts that get their own
+    decoder; ``decoupled_groups = None``: the representation exists only in joint form.
+    """
+
+    name: str  # in model.json (``rotation.name``)
+    label: str  # in tables and figures
+    joint_groups: tuple[int, ...]
+    decoupled_groups: tuple[int, ...] | None
 
     def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
         self.config = config
         self.symmetric_category = symmetric_category.bool().cpu()
+
+    @property
+    def groups(self) -> tuple[int, ...]:
+        return self.decoupled_groups if self.config.decoupled and self.decoupled_groups else self.joint_groups
 
     @property
     def dim(self) -> int:
@@ -78,6 +93,38 @@ class RotationRepresentation(ABC):
         return None
 
 
+REPRESENTATIONS: dict[str, type[RotationRepresentation]] = {}
+
+
+def register_representation(cls: type[RotationRepresentation]) -> type[RotationRepresentation]:
+    """Class decorator: ``cls`` becomes buildable by ``cls.name``; the one step a new representation needs."""
+    if cls.name in REPRESENTATIONS:
+        raise ValueError(f"rotation representation {cls.name!r} is already registered")
+    REPRESENTATIONS[cls.name] = cls
+    return cls
+
+
+def representation_class(config: RotationConfig) -> type[RotationRepresentation]:
+    """The registered class ``config`` names, or ``ValueError`` if it has no such form."""
+    cls = REPRESENTATIONS.get(config.name)
+    if cls is None:
+        raise ValueError(f"rotation.name: {config.name!r:.40} is not one of {tuple(REPRESENTATIONS)}")
+    if config.decoupled and cls.decoupled_groups is None:
+        raise ValueError(f"the {config.name} representation exists only in joint form (decoupled=False)")
+    return cls
+
+
+def representation_forms() -> list[tuple[str, bool]]:
+    """Every registered (name, decoupled) pair, in registration order."""
+    return [(name, decoupled) for name, cls in REPRESENTATIONS.items()
+            for decoupled in ((True, False) if cls.decoupled_groups else (False,))]
+
+
+def make_representation(config: RotationConfig, symmetric_category: torch.Tensor) -> RotationRepresentation:
+    """The representation ``config`` describes, for categories symmetric about Y where ``symmetric_category``."""
+    return representation_class(config)(config, symmetric_category)
+
+
 def _full_mask(target: torch.Tensor) -> torch.Tensor:
     return torch.ones_like(target, dtype=torch.bool)
 
@@ -95,15 +142,15 @@ def _two_vector_rotation(green: torch.Tensor, red: torch.Tensor, green_obj: torc
     return torch.where(green_only[:, None, None], rotation_from_y_axis(green), both)
 
 
+@register_representation
 class FlexibleVectorRotation(RotationRepresentation):
     """FVR: green and red vectors, each a (start, end) pair, raw = [g_start, g_end, r_start, r_end]."""
 
-    name = "fvr"
-    has_vectors = True
+    name, label = "fvr", "FVR"
+    joint_groups, decoupled_groups = (12,), (6, 6)
 
     def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
         super().__init__(config, symmetric_category)
-        self.groups = (6, 6) if config.decoupled else (12,)
         q = fvr_frame(config.theta_r_deg, config.theta_g_deg)
         self.green_unit = q[:, 1]  # Q e_y
         self.red_unit = q[:, 0]  # Q e_x
@@ -143,15 +190,12 @@ class FlexibleVectorRotation(RotationRepresentation):
         return _two_vector_rotation(green, red, g_obj, r_obj, self.category_symmetric(category))
 
 
+@register_representation
 class Rotation6D(RotationRepresentation):
     """R6D (Zhou et al.): raw = [R e_x, R e_y]; FVR with zero start points, theta = 0 and L = 1."""
 
-    name = "r6d"
-    has_vectors = True
-
-    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
-        super().__init__(config, symmetric_category)
-        self.groups = (3, 3) if config.decoupled else (6,)
+    name, label = "r6d", "R6D"
+    joint_groups, decoupled_groups = (6,), (3, 3)
 
     def encode(self, rotation, category, symmetric):
         symmetric = self.sample_symmetric(category, symmetric)
@@ -168,14 +212,12 @@ class Rotation6D(RotationRepresentation):
         return _two_vector_rotation(green, red, e[1], e[0], self.category_symmetric(category))
 
 
+@register_representation
 class QuaternionRotation(RotationRepresentation):
     """Unit quaternion (x, y, z, w), target with w >= 0; decoupled: one decoder per component."""
 
-    name = "quaternion"
-
-    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
-        super().__init__(config, symmetric_category)
-        self.groups = (1, 1, 1, 1) if config.decoupled else (4,)
+    name, label = "quaternion", "Quaternion"
+    joint_groups, decoupled_groups = (4,), (1, 1, 1, 1)
 
     def encode(self, rotation, category, symmetric):
         symmetric = self.sample_symmetric(category, symmetric)
@@ -186,14 +228,12 @@ class QuaternionRotation(RotationRepresentation):
         return quaternion_xyzw_to_matrix(raw)
 
 
+@register_representation
 class EulerRotation(RotationRepresentation):
     """Z-Y-X Euler angles (yaw, pitch, roll) in radians; decoupled: one decoder per angle."""
 
-    name = "euler"
-
-    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
-        super().__init__(config, symmetric_category)
-        self.groups = (1, 1, 1) if config.decoupled else (3,)
+    name, label = "euler", "Euler"
+    joint_groups, decoupled_groups = (3,), (1, 1, 1)
 
     def encode(self, rotation, category, symmetric):
         symmetric = self.sample_symmetric(category, symmetric)
@@ -204,14 +244,12 @@ class EulerRotation(RotationRepresentation):
         return euler_zyx_to_matrix(raw)
 
 
+@register_representation
 class AxisAngleRotation(RotationRepresentation):
     """Joint: axis * angle (3). Decoupled, as in the paper: unit axis (3) and angle (1) apart."""
 
-    name = "axis_angle"
-
-    def __init__(self, config: RotationConfig, symmetric_category: torch.Tensor) -> None:
-        super().__init__(config, symmetric_category)
-        self.groups = (3, 1) if config.decoupled else (3,)
+    name, label = "axis_angle", "Axis-angle"
+    joint_groups, decoupled_groups = (3,), (3, 1)
 
     def encode(self, rotation, category, symmetric):
         symmetric = self.sample_symmetric(category, symmetric)
@@ -231,11 +269,12 @@ class AxisAngleRotation(RotationRepresentation):
         return axis_angle_to_matrix(F.normalize(raw[:, :3], dim=-1, eps=_EPS) * raw[:, 3:4])
 
 
+@register_representation
 class MatrixRotation(RotationRepresentation):
     """The 9 entries of R (row-major); recovered as the nearest rotation (SVD)."""
 
-    name = "matrix"
-    groups = (9,)
+    name, label = "matrix", "Matrix"
+    joint_groups, decoupled_groups = (9,), None
 
     def encode(self, rotation, category, symmetric):
         symmetric = self.sample_symmetric(category, symmetric)
@@ -246,11 +285,12 @@ class MatrixRotation(RotationRepresentation):
         return nearest_rotation(raw.view(-1, 3, 3))
 
 
+@register_representation
 class CornerRotation(RotationRepresentation):
     """The 8 corners of the cube [-h, h]^3 rotated by R (G2L-Net's 3D representation), raw = (8 x 3)."""
 
-    name = "corners"
-    groups = (24,)
+    name, label = "corners", "3D"
+    joint_groups, decoupled_groups = (24,), None
 
     def canonical_corners(self, like: torch.Tensor) -> torch.Tensor:
         """(8, 3) in the corner order of docs/conventions.md (index 4 ix + 2 iy + iz)."""
@@ -271,12 +311,6 @@ class CornerRotation(RotationRepresentation):
         return procrustes_rotation(canon, pred)
 
 
-_CLASSES: dict[str, type[RotationRepresentation]] = {
-    cls.name: cls for cls in (FlexibleVectorRotation, Rotation6D, QuaternionRotation, EulerRotation,
-                              AxisAngleRotation, MatrixRotation, CornerRotation)
-}
-
-
 def fvr_frame(theta_r_deg: float, theta_g_deg: float) -> torch.Tensor:
     """``Q = Rx(theta_r) Ry(theta_g)`` (3, 3) float64: its Y and X columns are FVR's canonical directions.
 
@@ -290,9 +324,3 @@ def fvr_frame(theta_r_deg: float, theta_g_deg: float) -> torch.Tensor:
                       dtype=torch.float64)
     return rx @ ry
 
-
-def make_representation(config: RotationConfig, symmetric_category: torch.Tensor) -> RotationRepresentation:
-    """The representation named by ``config.name`` (see :data:`shared.model.config.REPRESENTATIONS`)."""
-    if config.name not in _CLASSES:
-        raise ValueError(f"unknown rotation representation {config.name!r}; one of {sorted(_CLASSES)}")
-    return _CLASSES[config.name](config, symmetric_category)

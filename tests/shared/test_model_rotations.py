@@ -11,7 +11,7 @@ import torch
 
 from shared.geometry import rotations as npr
 from shared.model.config import RotationConfig
-from shared.model.representations import fvr_frame, make_representation
+from shared.model.representations import fvr_frame, make_representation, representation_forms
 from shared.model.rotation_ops import (
     axis_angle_to_matrix,
     euler_zyx_to_matrix,
@@ -29,8 +29,7 @@ from shared.model.rotation_ops import (
 from tests.common import assert_close
 
 SYMMETRIC = torch.tensor([True, True, False, True, False, False])  # bottle bowl camera can laptop mug
-JOINT_AND_DECOUPLED = [(name, d) for name in ("fvr", "r6d", "quaternion", "euler", "axis_angle")
-                       for d in (True, False)] + [("matrix", False), ("corners", False)]
+JOINT_AND_DECOUPLED = representation_forms()
 
 
 def _rotations(n, seed=0):
@@ -235,5 +234,5 @@ def test_invalid_representation_configs_are_refused():
 
     with pytest.raises(ValueError, match="joint"):
         FSNetConfig(rotation=RotationConfig(name="matrix", decoupled=True))
-    with pytest.raises(ValueError, match="unknown rotation"):
-        FSNetConfig(rotation=RotationConfig(name="rodrigues"))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="rotation.name: 'rodrigues' is not one of"):
+        FSNetConfig(rotation=RotationConfig(name="rodrigues"))

@@ -48,7 +48,7 @@ system-deps:
 	fi
 
 lint: install-dev
-	$(VENV)/bin/ruff check shared services tests
+	$(VENV)/bin/ruff check shared services tools tests
 
 # The fixed test split and its robustness variants (same scenes; noise off; a farther camera), then
 # `fsnet eval` of the shipped default model on each, then docs/results.md.
@@ -62,7 +62,7 @@ results: install system-deps
 	$(FSNET) eval --checkpoint default --data data/test --boxes jitter --out out/results/jitter
 	$(FSNET) eval --checkpoint default --data data/test-clean --out out/results/clean
 	$(FSNET) eval --checkpoint default --data data/test-far --out out/results/far
-	$(PY) -m shared.evaluation.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies
+	$(PY) -m tools.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies
 
 # The paper's studies under the `small` budget (hours on a 2-core CPU; each command resumes where it
 # stopped), published to docs/studies/ and into docs/results.md (docs/experiments.md).
@@ -76,9 +76,9 @@ studies: install system-deps
 	$(FSNET) experiment fvr-search --budget small
 	$(FSNET) experiment rotations --budget small --tuned runs/experiments/fvr-search-small
 	$(FSNET) experiment data-size --budget small
-	$(PY) -m shared.experiments.publish runs/experiments small docs/studies
+	$(PY) -m tools.experiments.publish runs/experiments small docs/studies
 	@if [ -f out/results/gt/metrics.json ]; then \
-	  $(PY) -m shared.evaluation.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies; \
+	  $(PY) -m tools.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies; \
 	else echo "run make results to rebuild docs/results.md with the studies"; fi
 
 bench: install system-deps

@@ -12,7 +12,7 @@ from services.errors import fail, settings_or_exit
 from services.infer import cli as infer_cli
 from services.render import cli as render_cli
 from services.train import cli as train_cli
-from shared.transport.options import ZenohConnectOpt, ZenohListenOpt, zenoh_overrides
+from services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, zenoh_overrides
 from shared.transport.settings import ZenohSettings
 
 app = typer.Typer(name="fsnet", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
@@ -48,9 +48,9 @@ ThreadsOpt = Annotated[int, typer.Option(min=0, help="torch threads of CPU runs 
 
 def _experiment(name: str, budget: str, train: Path, val: Path | None, test: Path, out: Path | None, boxes: str,
                 devices: str | None, torch_threads: int, **options: object) -> None:
-    from shared.experiments import EXPERIMENTS, DataPaths, ExperimentInterrupted, ExperimentSettings, SpecMismatchError
-    from shared.experiments import budget as budget_of
     from shared.pipeline.signals import stop_event_on_signals
+    from tools.experiments import EXPERIMENTS, DataPaths, ExperimentInterrupted, ExperimentSettings, SpecMismatchError
+    from tools.experiments import budget as budget_of
 
     if boxes not in ("gt", "jitter"):
         raise fail(f"--boxes {boxes!r}: use gt or jitter")
@@ -76,7 +76,7 @@ def experiment_rotations(budget: BudgetOpt = "small", train: TrainDirOpt = Path(
                          tuned: Annotated[Path | None, typer.Option(help="an fvr-search folder: add its tuned FVR row")]
                          = None) -> None:
     """Every rotation representation, joint and decoupled, same data, seeds and steps: the rotation error table."""
-    from shared.experiments.rotations import load_tuned
+    from tools.experiments.rotations import load_tuned
 
     try:
         options = {"tuned": load_tuned(tuned)} if tuned else {}
@@ -215,8 +215,8 @@ def bench_model(
     """FS-Net inference latency (batch 1, 8) and training throughput (batch 32) vs an eager reference."""
     import torch
 
-    from shared.bench.model import run_model_bench
-    from shared.bench.report import write_json
+    from tools.bench.model import run_model_bench
+    from tools.bench.report import write_json
 
     torch.set_num_threads(torch_threads)
 
@@ -230,7 +230,7 @@ def bench_all(
     out: Annotated[Path, typer.Option(help="folder for bench.json and bench.md")] = Path("docs/bench"),
 ) -> None:
     """Run the transport, render, model and serve benchmarks; write bench.json and a markdown summary."""
-    from shared.bench.summary import run_all_benchmarks
+    from tools.bench.summary import run_all_benchmarks
 
     paths = run_all_benchmarks(out, echo=typer.echo)
     typer.echo(f"wrote {', '.join(str(p) for p in paths)}")
@@ -244,8 +244,8 @@ def bench_transport(
     json_path: JsonOpt = None,
 ) -> None:
     """Frame messages vs raw zenoh bytes of the same size, publisher and subscriber in two processes."""
-    from shared.bench.report import write_json
-    from shared.bench.transport import run_transport_bench
+    from tools.bench.report import write_json
+    from tools.bench.transport import run_transport_bench
 
     figures = run_transport_bench(frames=frames, latency_frames=latency_frames, rate_hz=rate_hz)
     typer.echo(f"payload {figures['payload_bytes'] / 1e6:.2f} MB (640x480 RGB-D, 5 objects)")

@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from services.errors import fail, settings_or_exit
-from shared.transport.options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
+from services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
 
 # The heavy imports (torch, FastAPI, zenoh) happen inside the commands, so `fsnet --help` stays fast.
 
@@ -96,6 +96,7 @@ def watch(
     from rich.console import Console
     from rich.live import Live
 
+    from services.infer.watch import render_poses
     from shared.inference import PoseTable
     from shared.messages import decode_pose_estimate
     from shared.transport import DecodingSubscriber, ZenohSettings, open_session
@@ -106,10 +107,10 @@ def watch(
     try:
         with (open_session(settings) as session,
               DecodingSubscriber(session, keyexpr, decode_pose_estimate, table.update),
-              Live(table.render(), console=Console(), refresh_per_second=4) as live):
+              Live(render_poses(table), console=Console(), refresh_per_second=4) as live):
             while time.monotonic() < end:
                 time.sleep(0.25)
-                live.update(table.render())
+                live.update(render_poses(table))
     except KeyboardInterrupt:
         pass
     except RuntimeError as e:
@@ -127,8 +128,8 @@ def bench_serve(
     """Latency of 1- and 5-object requests one at a time, and throughput with concurrent clients."""
     import logging
 
-    from shared.bench.report import write_json
-    from shared.bench.serve import run_serve_bench
+    from tools.bench.report import write_json
+    from tools.bench.serve import run_serve_bench
 
     logging.getLogger("httpx").setLevel(logging.WARNING)  # a line per request would bury the figures
     command = None
@@ -163,8 +164,8 @@ def bench_hostile(
     """Honest clients beside poisoning requests, then beside half-open connections (docs/inference.md)."""
     import logging
 
-    from shared.bench.hostile import run_hostile_bench
-    from shared.bench.report import write_json
+    from tools.bench.hostile import run_hostile_bench
+    from tools.bench.report import write_json
 
     logging.getLogger("httpx").setLevel(logging.WARNING)
     command = [sys.executable, "-m", "services", "serve", "--no-watch", "--http-header-timeout-s",

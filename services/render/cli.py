@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from services.errors import fail, settings_or_exit
-from shared.transport.options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
+from services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
 
 # --- flags shared by render and dataset (defaults live in services/render/settings.py) ---
 SeedOpt = Annotated[int | None, typer.Option(help="master seed [default: 0]")]
@@ -121,8 +121,8 @@ def bench_render(
         "--json", help="also write the figures to PATH as flat JSON")] = None,
 ) -> None:
     """Service render path vs a bare pyrender loop over the same scenes (3-5 objects each)."""
-    from shared.bench.render import run_render_bench
-    from shared.bench.report import write_json
+    from tools.bench.render import run_render_bench
+    from tools.bench.report import write_json
 
     figures = run_render_bench(frames=frames, views_per_scene=views_per_scene, width=width, height=height)
     typer.echo(f"{width}x{height}, {frames} frames, 3-5 objects, {views_per_scene} views per scene")

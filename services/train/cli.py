@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from services.errors import fail, settings_or_exit
-from shared.transport.options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
+from services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
 
 
 def train(

@@ -1,4 +1,7 @@
-"""The live table behind ``fsnet watch``: the newest estimate of every camera, one row per object."""
+"""The rows behind ``fsnet watch``: the newest estimate of every camera, one row per object.
+
+Only the text of each cell is worked out here; services/infer/watch.py draws it (rich).
+"""
 
 from __future__ import annotations
 
@@ -7,7 +10,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from rich.table import Table
 
 from shared.geometry.rotations import yaw_pitch_roll_deg
 from shared.messages import PoseEstimate
@@ -56,11 +58,3 @@ class PoseTable:
                 rows.append((camera, seq, obj.category, f"{obj.score:.2f}", *pose, f"{now - entry.received:.1f}",
                              est.model_version))
         return rows
-
-    def render(self) -> Table:
-        table = Table(title=f"fsnet poses ({self.received} estimates received)", expand=False)
-        for name in COLUMNS:
-            table.add_column(name, no_wrap=True)
-        for row in self.rows():
-            table.add_row(*row)
-        return table

@@ -1,5 +1,6 @@
-"""Zenoh transport: sessions from settings, per-stream QoS, decoding subscribers."""
+"""Zenoh transport: sessions from settings, per-stream QoS, decoding subscribers, a free loopback port."""
 
+from shared.transport.ports import free_tcp_port
 from shared.transport.qos import FRAMES_QOS, MODELS_QOS, POSES_QOS, StreamQoS, declare_publisher
 from shared.transport.session import open_session, zenoh_config
 from shared.transport.settings import ZenohSettings, check_endpoint
@@ -7,5 +8,5 @@ from shared.transport.subscribers import DecodingSubscriber, ReceiveStats
 
 __all__ = [
     "FRAMES_QOS", "MODELS_QOS", "POSES_QOS", "DecodingSubscriber", "ReceiveStats", "StreamQoS",
-    "ZenohSettings", "check_endpoint", "declare_publisher", "open_session", "zenoh_config",
+    "ZenohSettings", "check_endpoint", "declare_publisher", "free_tcp_port", "open_session", "zenoh_config",
 ]

@@ -15,7 +15,6 @@ import time
 import pytest
 import zenoh
 
-from shared.bench.transport import free_tcp_port
 from shared.inference import fsnet_factory
 from shared.messages import (
     Frame,
@@ -36,7 +35,7 @@ from shared.security import (
     verify_announcement,
 )
 from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
-from shared.transport import FRAMES_QOS, MODELS_QOS, ZenohSettings, declare_publisher, open_session
+from shared.transport import FRAMES_QOS, MODELS_QOS, ZenohSettings, declare_publisher, free_tcp_port, open_session
 from tests.hostile.listeners import listening_sockets
 from tests.services.test_infer_support import (
     SIGNING_KEY,

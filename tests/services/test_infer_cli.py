@@ -13,8 +13,8 @@ import torch
 from typer.testing import CliRunner
 
 from services.cli import app
-from shared.bench.serve import estimate_body, wait_ready
-from shared.bench.transport import free_tcp_port
+from shared.transport import free_tcp_port
+from tools.bench.serve import estimate_body, wait_ready
 
 
 @pytest.mark.parametrize("args, message", [

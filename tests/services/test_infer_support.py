@@ -21,13 +21,13 @@ from services.infer.app import create_app
 from services.infer.server import server_config
 from services.infer.service import InferenceService
 from services.infer.settings import InferSettings
-from shared.bench.serve import synthetic_scene
-from shared.bench.transport import free_tcp_port
 from shared.inference import ModelFactory
 from shared.inference.images import encode_color_png, encode_depth_png
 from shared.messages import REAL275_INTRINSICS
 from shared.security import generate_keypair
+from shared.transport import free_tcp_port
 from tests.shared.test_inference_support import tiny_factory
+from tools.bench.serve import synthetic_scene
 
 #: The key pair of the tests' "trainer": servers built by :func:`infer_settings` trust its public half.
 SIGNING_KEY, VERIFY_KEY = generate_keypair()

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 import zenoh
 
-from shared.bench.serve import synthetic_scene
 from shared.messages import (
     REAL275_INTRINSICS,
     FrameMeta,
@@ -34,6 +33,7 @@ from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
 from shared.transport import FRAMES_QOS, MODELS_QOS, ZenohSettings, declare_publisher, open_session
 from tests.services.test_infer_support import SIGNING_KEY, infer_settings, request_dict, running_server, slow_factory
 from tests.shared.test_inference_support import wait_for, write_checkpoint
+from tools.bench.serve import synthetic_scene
 
 
 @pytest.fixture(scope="module")

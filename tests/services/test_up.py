@@ -19,12 +19,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shared.bench.transport import free_tcp_port
 from shared.messages.frame import Frame, decode_frame
 from shared.messages.keys import FRAMES_ALL, POSES_ALL
 from shared.messages.pose import PoseEstimate, decode_pose_estimate
 from shared.pipeline.supervisor import group_alive
-from shared.transport import DecodingSubscriber, ZenohSettings, open_session
+from shared.transport import DecodingSubscriber, ZenohSettings, free_tcp_port, open_session
 
 pytestmark = pytest.mark.slow
 

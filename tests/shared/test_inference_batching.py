@@ -10,7 +10,6 @@ import time
 import numpy as np
 import pytest
 
-from shared.bench.serve import synthetic_scene
 from shared.categories import CATEGORIES
 from shared.inference import (
     DeadlineExceeded,
@@ -28,6 +27,7 @@ from shared.inference.crop import training_crop
 from shared.inference.inputs import DecodedFrame, ObjectQuery
 from shared.messages import REAL275_INTRINSICS
 from tests.shared.test_inference_support import N_POINTS, tiny_factory, write_checkpoint
+from tools.bench.serve import synthetic_scene
 
 
 class GatedModel:

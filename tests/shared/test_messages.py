@@ -8,7 +8,6 @@ import struct
 import numpy as np
 import pytest
 
-from shared.bench.transport import synthetic_frame
 from shared.geometry import box_corners_cam, quaternion_xyzw_to_matrix, random_rotations
 from shared.messages import (
     REAL275_INTRINSICS,
@@ -35,6 +34,7 @@ from shared.messages import (
 from shared.messages.envelope import MAGIC, decode_envelope, encode_envelope
 from shared.messages.keys import frames_key, models_key, poses_key
 from tests.common import assert_close
+from tools.bench.transport import synthetic_frame
 
 
 def small_meta(**kw) -> FrameMeta:

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from shared.bench.transport import synthetic_frame
 from shared.messages import Frame, decode_frame, encode_frame
 from shared.messages.keys import frames_key
 from shared.settings import SettingsError, load_settings
 from shared.transport import FRAMES_QOS, DecodingSubscriber, ZenohSettings, declare_publisher, open_session
 from shared.transport.session import zenoh_config
+from tools.bench.transport import synthetic_frame
 
 
 def wait_until(predicate, timeout_s: float = 10.0) -> bool:

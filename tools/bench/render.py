@@ -20,7 +20,6 @@ import time
 
 from pyrender.constants import RenderFlags
 
-from shared.bench.report import machine_description
 from shared.categories import CATEGORIES
 from shared.messages import REAL275_INTRINSICS, encode_frame
 from shared.render import (
@@ -33,6 +32,7 @@ from shared.render import (
     scaled_intrinsics,
 )
 from shared.shapes import ShapeSource
+from tools.bench.report import machine_description
 
 #: Procedural instances per category in the benchmark's shape pool.
 _INSTANCES = 8

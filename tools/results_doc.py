@@ -1,10 +1,10 @@
 """docs/results.md from the reports of ``make results`` (one ``fsnet eval`` output folder per setting).
 
-    python -m shared.evaluation.results_doc OUT_DIR DOC_PATH [TRAINING_NOTES [STUDIES_DIR]]
+    python -m tools.results_doc OUT_DIR DOC_PATH [TRAINING_NOTES [STUDIES_DIR]]
 
 ``OUT_DIR`` holds ``gt/``, ``jitter/``, ``clean/`` and ``far/`` (each with metrics.json, metrics.md,
 run.json and the curve PNGs); the curves of ``gt`` are copied next to the document. ``STUDIES_DIR``
-(docs/studies, filled by :mod:`shared.experiments.publish`) adds the section of the paper's studies.
+(docs/studies, filled by :mod:`tools.experiments.publish`) adds the section of the paper's studies.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from shared.experiments.publish import studies_section
+from tools.experiments.publish import studies_section
 
 #: (folder, what the setting is) in the order of the robustness table.
 SETTINGS = (

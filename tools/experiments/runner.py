@@ -42,14 +42,14 @@ import torch
 
 from shared.data.replay import ReplayBuffer
 from shared.evaluation.run import evaluate_checkpoint
-from shared.experiments.config import ExperimentSettings, RunSpec
-from shared.experiments.data import load_training_frames
-from shared.experiments.figures import compact_figures
 from shared.files import write_atomic, write_json_atomic
 from shared.train.checkpoint import latest_checkpoint, recorded_step
 from shared.train.distributed import DistInfo
 from shared.train.loop import Trainer
 from shared.train.sources import BatchSource
+from tools.experiments.config import ExperimentSettings, RunSpec
+from tools.experiments.data import load_training_frames
+from tools.experiments.figures import compact_figures
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +89,7 @@ class RunResult:
     samples_per_s: float | None
     train_frames: int
     checkpoint: str
-    figures: dict[str, dict[str, Any]]  # split -> shared.experiments.figures.compact_figures
+    figures: dict[str, dict[str, Any]]  # split -> tools.experiments.figures.compact_figures
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__, indent=2, sort_keys=True) + "\n"

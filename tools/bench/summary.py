@@ -8,7 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from shared.bench.report import machine_description, write_json
+from tools.bench.report import machine_description, write_json
 
 #: The project's performance bar, what each figure is read against: (key, comparison, bound). They are
 #: printed as the "target" column of docs/bench/bench.md, beside the figure measured on that machine.
@@ -22,10 +22,10 @@ TARGETS: tuple[tuple[str, str, float], ...] = (
 
 
 def _benchmarks() -> dict[str, Callable[[], dict[str, Any]]]:
-    from shared.bench.model import run_model_bench
-    from shared.bench.render import run_render_bench
-    from shared.bench.serve import run_serve_bench
-    from shared.bench.transport import run_transport_bench
+    from tools.bench.model import run_model_bench
+    from tools.bench.render import run_render_bench
+    from tools.bench.serve import run_serve_bench
+    from tools.bench.transport import run_transport_bench
 
     def model_bench() -> dict[str, Any]:
         import torch

@@ -17,11 +17,11 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from shared.experiments.config import Budget, ExperimentSettings, RunSpec
-from shared.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value, mean_std
-from shared.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
-from shared.experiments.runner import RunResult, run_specs
 from shared.model.config import RotationConfig
+from tools.experiments.config import Budget, ExperimentSettings, RunSpec
+from tools.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value, mean_std
+from tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
+from tools.experiments.runner import RunResult, run_specs
 
 EXPERIMENT = "rotations"
 BLOCKS = ("w/o decoupled", "decoupled", "different losses", "tuned")

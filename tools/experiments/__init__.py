@@ -1,23 +1,23 @@
 """The paper's studies as resumable experiments (docs/experiments.md).
 
-Each experiment plans its runs (:class:`~shared.experiments.config.RunSpec`) for a budget, trains and
-evaluates them with :func:`~shared.experiments.runner.run_specs` (resumable; one process per CUDA
+Each experiment plans its runs (:class:`~tools.experiments.config.RunSpec`) for a budget, trains and
+evaluates them with :func:`~tools.experiments.runner.run_specs` (resumable; one process per CUDA
 device), and writes ``results.md`` (tables in the paper's layout), a PNG plot and ``results.json``.
 
-- :mod:`shared.experiments.rotations`: rotation representations ("Rotation error comparison").
-- :mod:`shared.experiments.fvr_search`: the FVR length / angle search (validation selects, test reports).
-- :mod:`shared.experiments.ablation`: DEF, OPR, residual network, 3DGC vs PointNet ("Ablation studies").
-- :mod:`shared.experiments.data_size`: accuracy vs training-set share, with and without DEF.
+- :mod:`tools.experiments.rotations`: rotation representations ("Rotation error comparison").
+- :mod:`tools.experiments.fvr_search`: the FVR length / angle search (validation selects, test reports).
+- :mod:`tools.experiments.ablation`: DEF, OPR, residual network, 3DGC vs PointNet ("Ablation studies").
+- :mod:`tools.experiments.data_size`: accuracy vs training-set share, with and without DEF.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from shared.experiments import ablation, data_size, fvr_search, rotations
-from shared.experiments.config import Budget, DataPaths, ExperimentSettings, RunSpec
-from shared.experiments.report import ExperimentReport
-from shared.experiments.runner import ExperimentInterrupted, RunResult, SpecMismatchError, run_specs
+from tools.experiments import ablation, data_size, fvr_search, rotations
+from tools.experiments.config import Budget, DataPaths, ExperimentSettings, RunSpec
+from tools.experiments.report import ExperimentReport
+from tools.experiments.runner import ExperimentInterrupted, RunResult, SpecMismatchError, run_specs
 
 #: name -> (budgets, runner(settings, stop, **options))
 EXPERIMENTS: dict[str, tuple[dict[str, Budget], Callable[..., ExperimentReport]]] = {

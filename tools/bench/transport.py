@@ -11,25 +11,25 @@ latency is end to end.
 from __future__ import annotations
 
 import multiprocessing as mp
-import socket
 import struct
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from shared.bench.report import percentile_ms
 from shared.messages import REAL275_INTRINSICS, Frame, FrameMeta, ObjectAnnotation, decode_frame, encode_frame
 from shared.messages.frame import make_frame
-from shared.transport import FRAMES_QOS, DecodingSubscriber, ZenohSettings, declare_publisher, open_session
+from shared.transport import (
+    FRAMES_QOS,
+    DecodingSubscriber,
+    ZenohSettings,
+    declare_publisher,
+    free_tcp_port,
+    open_session,
+)
+from tools.bench.report import percentile_ms
 
 _STAMP = struct.Struct("<qq")  # raw mode: (seq, send time ns) at the start of the payload
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def synthetic_frame(seed: int = 0, n_objects: int = 5) -> Frame:
@@ -150,4 +150,4 @@ def run_transport_bench(frames: int = 2000, latency_frames: int = 300, rate_hz: 
     }
 
 
-__all__ = ["ModeResult", "free_tcp_port", "run_transport_bench", "synthetic_frame"]
+__all__ = ["ModeResult", "run_transport_bench", "synthetic_frame"]

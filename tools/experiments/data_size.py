@@ -1,7 +1,7 @@
 """``fsnet experiment data-size``: accuracy vs the share of the training set, with and without DEF.
 
 The paper's "Generalization performance" figure: the full network (decoupled FVR, 3DGC, OPR,
-residual) trained on a share of the training scenes (nested seeded subsets, shared/experiments/data.py),
+residual) trained on a share of the training scenes (nested seeded subsets, tools/experiments/data.py),
 with the online 3D deformation and without it (``DeformConfig(probability=0)``), scored on the whole
 test split with ground-truth 2D boxes. Every run gets the same number of steps, so a smaller share
 means the same optimisation on fewer distinct scenes (the paper does not say whether it kept epochs
@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 import threading
 
-from shared.experiments.config import Budget, ExperimentSettings, RunSpec
-from shared.experiments.figures import figure, format_value, mean_std
-from shared.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
-from shared.experiments.runner import RunResult, run_specs
+from tools.experiments.config import Budget, ExperimentSettings, RunSpec
+from tools.experiments.figures import figure, format_value, mean_std
+from tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
+from tools.experiments.runner import RunResult, run_specs
 
 EXPERIMENT = "data-size"
 METRICS: tuple[tuple[str, str, str], ...] = (("accuracy", "iou50", "IoU50 (%)"), ("accuracy", "10deg5cm", "10°5cm (%)"),

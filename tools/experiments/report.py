@@ -15,10 +15,10 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from shared.experiments.config import ExperimentSettings
-from shared.experiments.runner import RunResult
 from shared.files import write_atomic, write_json_atomic
 from shared.train.config import jsonable
+from tools.experiments.config import ExperimentSettings
+from tools.experiments.runner import RunResult
 
 RESULTS_MD = "results.md"
 RESULTS_JSON = "results.json"

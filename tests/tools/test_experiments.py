@@ -1,4 +1,4 @@
-"""The paper's studies (shared/experiments, `fsnet experiment`): plans, figures, resume, devices, end to end.
+"""The paper's studies (tools/experiments, `fsnet experiment`): plans, figures, resume, devices, end to end.
 
 End-to-end runs train a couple of steps on a two-scene BOP folder written by `fsnet dataset` at 160x120.
 """
@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from shared.evaluation.results_doc import write_results_doc
-from shared.experiments import ablation, data_size, fvr_search, publish, rotations
-from shared.experiments.config import DataPaths, ExperimentSettings, RunSpec
-from shared.experiments.data import load_training_frames, scene_subset
-from shared.experiments.figures import compact_figures, mean_std
-from shared.experiments.runner import (
+from shared.geometry.rotations import axis_angle_to_matrix
+from tools.experiments import ablation, data_size, fvr_search, publish, rotations
+from tools.experiments.config import DataPaths, ExperimentSettings, RunSpec
+from tools.experiments.data import load_training_frames, scene_subset
+from tools.experiments.figures import compact_figures, mean_std
+from tools.experiments.runner import (
     RESULT_JSON,
     TIMING_JSON,
     ExperimentInterrupted,
@@ -33,7 +33,7 @@ from shared.experiments.runner import (
     run_dir,
     run_specs,
 )
-from shared.geometry.rotations import axis_angle_to_matrix
+from tools.results_doc import write_results_doc
 
 ROOT = Path(__file__).resolve().parents[2]
 CAMERA = ["--width", "160", "--height", "120", "--fx", "150", "--fy", "150", "--cx", "79.5", "--cy", "59.5"]

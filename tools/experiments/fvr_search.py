@@ -20,12 +20,12 @@ import math
 import threading
 from pathlib import Path
 
-from shared.experiments.config import Budget, ExperimentSettings, RunSpec
-from shared.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value
-from shared.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
-from shared.experiments.runner import RunResult, run_specs
 from shared.files import write_json_atomic
 from shared.model.config import RotationConfig
+from tools.experiments.config import Budget, ExperimentSettings, RunSpec
+from tools.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value
+from tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
+from tools.experiments.runner import RunResult, run_specs
 
 EXPERIMENT = "fvr-search"
 SELECTION_JSON = "selection.json"

@@ -11,7 +11,6 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from shared.model import (
-    REPRESENTATIONS,
     EncoderConfig,
     FSNet,
     FSNetConfig,
@@ -22,6 +21,7 @@ from shared.model import (
     load_model,
     model_json,
     preset_config,
+    representation_forms,
     save_model,
 )
 from shared.model.checkpoint import check_tensors
@@ -133,11 +133,11 @@ def test_weights_whose_header_does_not_fit_are_refused_before_they_are_read(trai
         load_model(bad)
 
 
-@pytest.mark.parametrize("name", REPRESENTATIONS)
-def test_the_tensors_are_known_without_building_the_network(name):
+@pytest.mark.parametrize("name, decoupled", representation_forms())
+def test_the_tensors_are_known_without_building_the_network(name, decoupled):
     """check_tensors builds on the meta device: its shapes are those of the real network, every variant."""
     for kind, residual in [("3dgc", True), ("pointnet", False)]:
-        cfg = preset_config("cpu", rotation=RotationConfig(name=name, decoupled=name not in ("matrix", "corners")))
+        cfg = preset_config("cpu", rotation=RotationConfig(name=name, decoupled=decoupled))
         cfg = dataclasses.replace(cfg, encoder=dataclasses.replace(cfg.encoder, kind=kind),
                                   heads=dataclasses.replace(cfg.heads, residual=residual))
         real = FSNet(cfg).state_dict()

@@ -64,6 +64,13 @@ services:
               "--steps", "150000", "--checkpoint-every", "1000", "--resume", "--device", "cuda", "--bf16"]
     volumes:
       - runs:/runs
+    healthcheck:
+      # The run folder exists once the trainer has started its run: the inference service serves that folder.
+      test: ["CMD", "test", "-f", "/runs/compose/train_config.json"]
+      interval: 5s
+      timeout: 3s
+      retries: 60
+      start_period: 30s
     deploy:
       resources:
         reservations:
@@ -79,6 +86,12 @@ services:
       FSNET_MODEL_VERIFY_KEY: "${FSNET_MODEL_VERIFY_KEY:?make a key pair first with fsnet keygen > .env}"
     command: ["fsnet", "serve", "--host", "0.0.0.0", "--port", "8000", "--subscribe", "fsnet/frames/**",
               "--checkpoint", "/runs/compose"]
+    depends_on:
+      zenohd:
+        condition: service_healthy
+      # --checkpoint must name an existing folder: on a fresh volume the trainer makes it.
+      train:
+        condition: service_healthy
     ports:
       - "8000:8000"
     volumes:

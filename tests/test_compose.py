@@ -6,12 +6,20 @@ zenoh endpoints must point at the router, ports and health checks must agree, im
 
 from __future__ import annotations
 
+import json
 import os
+import re
+import shlex
 import shutil
+import socket
 import subprocess
+import sys
+import time
+import urllib.request
 from pathlib import Path
 
 import pytest
+import torch
 import typer
 import yaml
 
@@ -124,6 +132,17 @@ def test_ports_and_health_checks_agree():
     assert serve.params["subscribe"] == "fsnet/frames/**"
 
 
+def test_inference_waits_for_the_run_folder_it_serves():
+    from shared.train.loop import TRAIN_CONFIG_JSON
+
+    services = COMPOSE["services"]
+    assert services["infer"]["depends_on"]["train"]["condition"] == "service_healthy"
+    for command in (services["train"]["command"], CPU["services"]["train"]["command"]):
+        run = parse_fsnet(command).params["out"]
+        assert parse_fsnet(services["infer"]["command"]).params["checkpoint"] == run
+    assert services["train"]["healthcheck"]["test"] == ["CMD", "test", "-f", str(run / TRAIN_CONFIG_JSON)]
+
+
 def test_model_announcements_are_signed_with_keys_from_the_env_file():
     services = COMPOSE["services"]
     assert services["train"]["environment"]["FSNET_MODEL_SIGNING_KEY"].startswith("${FSNET_MODEL_SIGNING_KEY:?")
@@ -152,3 +171,171 @@ def test_docker_compose_config_passes():
         out = subprocess.run(["docker", "compose", *args, "config", "-q"], cwd=ROOT, capture_output=True, text=True,
                              env=env)
         assert out.returncode == 0, out.stderr
+
+
+# --- the services started as compose starts them ----------------------------------------------------------
+# No Docker engine here: each fsnet service's command runs as a plain process with the environment compose
+# gives it (the image's ENV, then the service's `environment`, `${VAR:?}` resolved from a fresh key pair),
+# changed only where this machine differs from the compose network: the zenohd host becomes a test router on
+# a free loopback port, volume mount points become folders under tmp, and the published 0.0.0.0 port of the
+# inference service becomes 127.0.0.1 on a free port (a test binds nothing beyond loopback).
+
+_VARIABLE = re.compile(r"\$\{(\w+):\?[^}]*\}")
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def stack_services() -> dict[str, dict]:
+    """The fsnet services of the stack this machine would run: the CPU override merged without CUDA.
+
+    The override sets only `command` and `deploy`, which compose replaces (not merges): a shallow merge is exact.
+    """
+    if torch.cuda.is_available():
+        return {name: COMPOSE["services"][name] for name in FSNET_SERVICES}
+    return {name: {**COMPOSE["services"][name], **CPU["services"].get(name, {})} for name in FSNET_SERVICES}
+
+
+def image_env() -> dict[str, str]:
+    """The ENV the Dockerfile bakes into the image (every service runs with it under its own environment)."""
+    text = (ROOT / "docker" / "Dockerfile").read_text().replace("\\\n", " ")
+    words = [w for line in text.splitlines() if line.startswith("ENV ") for w in shlex.split(line[4:])]
+    return dict(w.split("=", 1) for w in words)
+
+
+class Stack:
+    """Processes started in compose's order, each logging to its own file; stopped with terminate, then kill."""
+
+    def __init__(self, root: Path, dotenv: dict[str, str]):
+        self.root, self.dotenv = root, dotenv
+        self.home = root / "home"  # the image's WORKDIR: a fresh home, not the checkout
+        self.home.mkdir()
+        router = COMPOSE["services"]["zenohd"]["command"]
+        self.router_port = router[router.index("-l") + 1].rsplit(":", 1)[1]
+        self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        self.http_port = free_tcp_port()
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def host_path(self, word: str, service: dict) -> str:
+        """A path inside one of the service's volume mount points, moved under the test folder."""
+        for volume in service.get("volumes", []):
+            mount = volume.split(":")[1]
+            if word == mount or word.startswith(mount + "/"):
+                return str(self.root / word.lstrip("/"))
+        return word
+
+    def argv(self, service: dict, command: list[str]) -> list[str]:
+        argv = [self.host_path(w, service) for w in command]
+        if "--host" in argv:  # the published port: loopback and a free port here (compose maps 8000:8000)
+            argv[argv.index("--host") + 1] = "127.0.0.1"
+            argv[argv.index("--port") + 1] = str(self.http_port)
+        return argv
+
+    def env(self, service: dict) -> dict[str, str]:
+        env = {**image_env(), "HOME": str(self.home), "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
+        if "PYTHONPATH" in os.environ:  # the project as this interpreter imports it (installed, in the image)
+            env["PYTHONPATH"] = os.environ["PYTHONPATH"]
+        for key, value in service.get("environment", {}).items():
+            value = _VARIABLE.sub(lambda m: self.dotenv[m.group(1)], str(value))  # `:?`: unset is an error
+            env[key] = value.replace(f"tcp/zenohd:{self.router_port}", self.endpoint)
+        return env
+
+    def start(self, name: str, argv: list[str], env: dict[str, str]) -> None:
+        with open(self.log_path(name), "w") as log:
+            self.procs[name] = subprocess.Popen(argv, env=env, cwd=self.home, stdout=log, stderr=subprocess.STDOUT,
+                                                start_new_session=True)
+
+    def log_path(self, name: str) -> Path:
+        return self.root / f"{name}.log"
+
+    def log(self, name: str) -> str:
+        return self.log_path(name).read_text(errors="replace")
+
+    def wait_for(self, name: str, what: str, ready, timeout_s: float) -> None:
+        """Poll ``ready()`` until true; fail early, with the log, if the process exits."""
+        deadline = time.monotonic() + timeout_s
+        while not ready():
+            proc = self.procs.get(name)
+            assert proc is None or proc.poll() is None, f"{name} exited ({proc.returncode}):\n{self.log(name)[-3000:]}"
+            assert time.monotonic() < deadline, f"{name}: no {what} in {timeout_s:.0f} s:\n{self.log(name)[-3000:]}"
+            time.sleep(0.25)
+
+    def healthy(self, name: str, service: dict) -> bool:
+        """Run the service's healthcheck command as compose would inside its container."""
+        kind, *argv = service["healthcheck"]["test"]
+        assert kind == "CMD", kind
+        return subprocess.run(self.argv(service, argv), env=self.env(service), cwd=self.home,
+                              capture_output=True).returncode == 0
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    from shared.messages.keys import FRAMES_ALL
+    from shared.security import generate_keypair
+    from shared.transport import ZenohSettings, open_session
+
+    signing, verify = generate_keypair()
+    stack = Stack(tmp_path_factory.mktemp("compose"),
+                  {"FSNET_MODEL_SIGNING_KEY": signing.to_base64(), "FSNET_MODEL_VERIFY_KEY": verify.to_base64()})
+    services = stack_services()
+    try:
+        # zenohd's image is not here: `fsnet router` stands in, and "listening" stands for its REST healthcheck.
+        stack.start("zenohd", ["fsnet", "router", "--zenoh-listen", stack.endpoint],
+                    stack.env({}))
+        stack.wait_for("zenohd", "'router listening'", lambda: "router listening" in stack.log("zenohd"), 60)
+        with open_session(ZenohSettings(zenoh_mode="client", zenoh_connect=[stack.endpoint])) as session:
+            stack.frame_keys = set()
+            subscriber = session.declare_subscriber(FRAMES_ALL, lambda s: stack.frame_keys.add(str(s.key_expr)))
+            for name, service in services.items():
+                for dep, how in service["depends_on"].items():
+                    if how["condition"] == "service_healthy" and dep != "zenohd":
+                        stack.wait_for(dep, "healthcheck pass", lambda d=dep: stack.healthy(d, services[d]), 120)
+                stack.start(name, stack.argv(service, service["command"]), stack.env(service))
+            yield stack
+            subscriber.undeclare()
+    finally:
+        stack.stop()
+
+
+@pytest.mark.slow
+def test_renderers_publish_their_frames(stack):
+    renders = {n: s for n, s in stack_services().items() if s["command"][1] == "render"}
+    for name, service in renders.items():
+        key = f"fsnet/frames/{parse_fsnet(service['command']).params['source']}"
+        stack.wait_for(name, f"frame on {key}", lambda k=key: k in stack.frame_keys, 90)
+
+
+@pytest.mark.slow
+def test_trainer_steps_on_the_rendered_frames(stack):
+    steps = parse_fsnet(stack_services()["train"]["command"]).params["steps"]
+    first_step = re.compile(rf" [1-9]\d*/{steps} \[")  # its progress bar: frames arrived and a step was taken
+    stack.wait_for("train", "training step", lambda: first_step.search(stack.log("train")), 150)
+
+
+@pytest.mark.slow
+def test_inference_service_is_live(stack):
+    url = f"http://127.0.0.1:{stack.http_port}/v2/health/live"
+
+    def live() -> bool:
+        try:
+            with urllib.request.urlopen(url, timeout=2) as response:
+                return json.load(response) == {"live": True}
+        except OSError:
+            return False
+
+    stack.wait_for("infer", f"answer on {url}", live, 90)
+    assert all(proc.poll() is None for proc in stack.procs.values()), "a service exited"

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shared.model.config import RotationConfig
+from shared.model.representations import REPRESENTATIONS
 from tools.experiments.config import Budget, ExperimentSettings, RunSpec
 from tools.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value, mean_std
 from tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
@@ -27,8 +28,6 @@ EXPERIMENT = "rotations"
 BLOCKS = ("w/o decoupled", "decoupled", "different losses", "tuned")
 COLOURS = {"corners": "C0", "matrix": "C1", "euler": "C2", "quaternion": "C3", "axis_angle": "C4", "r6d": "C5",
            "fvr": "C6"}
-LABELS = {"corners": "3D", "matrix": "Matrix", "euler": "Euler", "quaternion": "Quaternion",
-          "axis_angle": "Axis-angle", "r6d": "R6D", "fvr": "FVR"}
 
 
 @dataclass(frozen=True)
@@ -44,7 +43,7 @@ class RotationRow:
     @property
     def label(self) -> str:
         r = self.rotation
-        text = f"FS-Net+{LABELS[r.name]}"
+        text = f"FS-Net+{REPRESENTATIONS[r.name].label}"
         if self.block == "tuned":
             text += f" (L={r.length_g:g}, θg={r.theta_g_deg:g}°, θr={r.theta_r_deg:g}°)"
         if self.rotation_loss == "smooth_l1":

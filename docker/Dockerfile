@@ -33,6 +33,7 @@ PY
 FROM deps AS app
 COPY shared /src/shared
 COPY services /src/services
+COPY tools /src/tools
 RUN pip install --no-deps /src && rm -rf /src
 RUN useradd --create-home --uid 1000 fsnet && mkdir -p /runs /data && chown fsnet:fsnet /runs /data
 USER fsnet

@@ -46,7 +46,7 @@ class TrainSettings(ZenohSettings):
 
     @field_validator("data", mode="before")
     @classmethod
-    def _split(cls, value: object) -> object:
+    def _split_data(cls, value: object) -> object:
         if isinstance(value, str):
             return [Path(p.strip()) for p in value.split(",") if p.strip()]
         return value
@@ -61,7 +61,7 @@ class TrainSettings(ZenohSettings):
 
     @field_validator("val_data", "init_from")
     @classmethod
-    def _exists(cls, value: Path | None) -> Path | None:
+    def _paths_exist(cls, value: Path | None) -> Path | None:
         if value is not None and not value.exists():
             raise ValueError(f"{str(value)!r} does not exist")
         return value

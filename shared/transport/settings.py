@@ -38,7 +38,10 @@ Endpoints = Annotated[list[str], NoDecode, Field(default_factory=list)]
 
 
 class ZenohSettings(FsnetSettings):
-    """How a service joins the zenoh network. Explicit endpoints; multicast scouting off by default."""
+    """How a service joins the zenoh network. Explicit endpoints; multicast scouting off by default.
+
+    Validator names carry ``zenoh``: a subclass's validator of the same name would replace one of these
+    silently (pydantic keys validators by name), which once broke ``FSNET_ZENOH_CONNECT`` for the trainer."""
 
     zenoh_mode: Literal["peer", "client", "router"] = Field(
         default="peer", description="zenoh session mode")
@@ -51,17 +54,17 @@ class ZenohSettings(FsnetSettings):
 
     @field_validator("zenoh_connect", "zenoh_listen", mode="before")
     @classmethod
-    def _split(cls, value: object) -> object:
+    def _split_zenoh_endpoints(cls, value: object) -> object:
         return _split_endpoints(value)
 
     @field_validator("zenoh_connect", "zenoh_listen")
     @classmethod
-    def _check(cls, value: list[str]) -> list[str]:
+    def _check_zenoh_endpoints(cls, value: list[str]) -> list[str]:
         return [check_endpoint(e) for e in value]
 
     @field_validator("zenoh_config")
     @classmethod
-    def _exists(cls, value: Path | None) -> Path | None:
+    def _zenoh_config_exists(cls, value: Path | None) -> Path | None:
         if value is not None and not value.is_file():
             raise ValueError(f"zenoh config file {str(value)!r} does not exist")
         return value

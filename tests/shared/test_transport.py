@@ -157,3 +157,18 @@ def test_zenoh_config_file_values_stay_unless_a_setting_names_them(tmp_path):
                                        zenoh_listen=["tcp/127.0.0.1:7000"]))
     assert read(flags, "mode") == "peer" and read(flags, "listen/endpoints") == ["tcp/127.0.0.1:7000"]
     assert read(zenoh_config(ZenohSettings()), "listen/endpoints") == LOOPBACK_LISTEN
+
+
+def test_every_service_settings_class_keeps_the_zenoh_validation(clean_fsnet_env, tmp_path):
+    """A subclass validator named like one of ZenohSettings' replaced it: FSNET_ZENOH_CONNECT failed in fsnet train."""
+    from services.infer.settings import InferSettings
+    from services.render.settings import RenderSettings
+    from services.train.settings import TrainSettings
+
+    clean_fsnet_env.setenv("FSNET_ZENOH_CONNECT", "tcp/127.0.0.1:7447,tcp/127.0.0.1:7448")
+    extra = {TrainSettings: {"subscribe": "fsnet/frames/**"}}
+    for cls in (TrainSettings, InferSettings, RenderSettings):
+        settings = load_settings(cls, **extra.get(cls, {}))
+        assert settings.zenoh_connect == ["tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448"], cls.__name__
+        with pytest.raises(SettingsError, match="zenoh config file"):
+            load_settings(cls, zenoh_config=tmp_path / "missing.json5", **extra.get(cls, {}))

@@ -135,9 +135,11 @@ def evaluate(
         raise fail(f"--data {str(data)!r} is not a folder")
     from shared.evaluation.run import evaluate_checkpoint
     from shared.inference.checkpoints import ModelLoadError
+    from shared.inference.default_model import DefaultModelSettings
 
+    model = settings_or_exit(DefaultModelSettings).models_dir if checkpoint == "default" else checkpoint
     try:
-        summary, files = evaluate_checkpoint(checkpoint, data, out, boxes=boxes, seed=seed, max_frames=max_frames,
+        summary, files = evaluate_checkpoint(model, data, out, boxes=boxes, seed=seed, max_frames=max_frames,
                                              n_overlays=overlays)
     except (ModelLoadError, ValueError, FileNotFoundError) as e:
         raise fail(str(e)) from None

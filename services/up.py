@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from shared.inference.default_model import DEFAULT_MODEL_DIR
 from shared.messages.frame import decode_frame
 from shared.messages.keys import FRAMES_ALL, MODELS_ALL, POSES_ALL
 from shared.messages.model import decode_model_announcement
@@ -31,7 +32,6 @@ from shared.transport.subscribers import DecodingSubscriber
 
 log = logging.getLogger(__name__)
 
-DEFAULT_MODEL_DIR = Path("models/default")
 MAX_RESTARTS = 3
 
 

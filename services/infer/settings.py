@@ -6,17 +6,17 @@ from pathlib import Path
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 
+from shared.inference.default_model import DefaultModelSettings
 from shared.messages.common import MAX_IMAGE_SIDE, MAX_OBJECTS
 from shared.messages.keys import MODELS_ALL, check_key_chunk, models_key
 from shared.security import VerifyKey
 from shared.transport import ZenohSettings
 
 
-class InferSettings(ZenohSettings):
+class InferSettings(ZenohSettings, DefaultModelSettings):
     checkpoint: Path | None = Field(default=None, description=(
         "checkpoint directory, its model.safetensors, or a run folder (its newest checkpoint); "
         "default: models/default, else the newest checkpoint under runs/"))
-    models_dir: Path = Field(default=Path("models/default"), description="the project's default model")
     runs_dir: Path = Field(default=Path("runs"), description="where to look for the newest checkpoint")
     host: str = Field(default="127.0.0.1", min_length=1, description="address to bind (0.0.0.0 to expose)")
     port: int = Field(default=8000, ge=1, le=65535)

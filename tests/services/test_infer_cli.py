@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import signal
 import subprocess
@@ -9,10 +10,10 @@ import sys
 
 import httpx
 import pytest
-import torch
 from typer.testing import CliRunner
 
 from services.cli import app
+from shared.inference.default_model import DEFAULT_MODEL_DIR
 from shared.transport import free_tcp_port
 from tools.bench.serve import estimate_body, wait_ready
 
@@ -36,11 +37,8 @@ def test_help(args):
     assert result.exit_code == 0 and "Usage" in result.output
 
 
-def test_fsnet_serve_runs_the_real_model_and_stops_cleanly(tmp_path):
-    from shared.model import FSNet, preset_config, save_model
-
-    torch.manual_seed(0)
-    checkpoint = save_model(tmp_path / "models" / "default", FSNet(preset_config("cpu")), step=0)
+def test_fsnet_serve_runs_the_shipped_model_from_any_folder_and_stops_cleanly(tmp_path):
+    weights_sha256 = hashlib.sha256((DEFAULT_MODEL_DIR / "model.safetensors").read_bytes()).hexdigest()
     port = free_tcp_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("FSNET_")}
     server = subprocess.Popen(
@@ -50,14 +48,14 @@ def test_fsnet_serve_runs_the_real_model_and_stops_cleanly(tmp_path):
     try:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=60) as client:
             version = wait_ready(client, 120, server)
-            assert version.startswith("default-")  # models/default, found relative to the working directory
+            assert version == f"default-{weights_sha256[:8]}"  # found from the installation, not the empty cwd
             r = client.post("/estimate", content=estimate_body(2), headers={"content-type": "application/json"})
             assert r.status_code == 200, r.text
             body = r.json()
             assert body["model_version"] == version and len(body["objects"]) == 2
             assert all(o["error"] is None and len(o["corners_m"]) == 8 for o in body["objects"])
             assert client.get("/v2/models/fsnet").json()["preset"] == "cpu"
-            assert client.get("/v2/models/fsnet").json()["origin"].endswith(str(checkpoint.relative_to(tmp_path)))
+            assert client.get("/v2/models/fsnet").json()["origin"] == str(DEFAULT_MODEL_DIR)
     finally:
         server.send_signal(signal.SIGINT)
         out = server.communicate(timeout=60)[0]

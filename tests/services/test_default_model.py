@@ -1,0 +1,38 @@
+"""The shipped default model is found from the installation, whatever the working directory
+(``fsnet serve`` from any folder: tests/services/test_infer_cli.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from services.cli import app
+from services.infer.settings import InferSettings
+from services.up import UpPlan, child_commands
+from shared.inference.checkpoints import resolve_checkpoint
+from shared.inference.default_model import DEFAULT_MODEL_DIR
+
+
+def test_the_default_model_is_the_shipped_one_from_an_empty_folder(tmp_path, monkeypatch, clean_fsnet_env):
+    monkeypatch.chdir(tmp_path)
+    assert resolve_checkpoint(DEFAULT_MODEL_DIR) == DEFAULT_MODEL_DIR
+    assert InferSettings().models_dir == DEFAULT_MODEL_DIR
+    train = child_commands(UpPlan(), target_steps=10)["train"]
+    assert train[train.index("--init-from") + 1] == str(DEFAULT_MODEL_DIR)
+
+
+def test_fsnet_models_dir_overrides_the_default_of_serve_and_eval(tmp_path, clean_fsnet_env):
+    clean_fsnet_env.setenv("FSNET_MODELS_DIR", str(tmp_path))
+    assert InferSettings().models_dir == tmp_path
+    result = CliRunner().invoke(app, ["eval", "--checkpoint", "default", "--data", str(tmp_path)])
+    assert result.exit_code == 2 and f"{tmp_path} holds no checkpoint" in result.output, result.output
+
+
+def test_eval_default_loads_the_shipped_model_from_an_empty_folder(tmp_path, monkeypatch, clean_fsnet_env):
+    monkeypatch.chdir(tmp_path)
+    Path("data").mkdir()
+    result = CliRunner().invoke(app, ["eval", "--checkpoint", "default", "--data", "data"])
+    # The model loaded (it is loaded before the frames are read): what stops it is the empty dataset.
+    assert result.exit_code == 2
+    assert "data holds no BOP split folder with scenes" in result.output, result.output

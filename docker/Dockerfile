@@ -38,7 +38,9 @@ RUN pip install --no-deps /src && rm -rf /src
 RUN useradd --create-home --uid 1000 fsnet && mkdir -p /runs /data && chown fsnet:fsnet /runs /data
 USER fsnet
 WORKDIR /home/fsnet
-# The shipped default model: `fsnet serve` and `fsnet eval --checkpoint default` find it at models/default.
+# The shipped default model: a non-editable install cannot find it beside its source, so FSNET_MODELS_DIR
+# says where it is for `fsnet serve` and `fsnet eval --checkpoint default`.
 COPY --chown=fsnet:fsnet models /home/fsnet/models
+ENV FSNET_MODELS_DIR=/home/fsnet/models/default
 ENTRYPOINT []
 CMD ["fsnet", "--help"]

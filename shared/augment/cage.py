@@ -29,9 +29,8 @@ from dataclasses import dataclass, field
 
 import torch
 
-from shared.augment.cage_rules import DEFAULT_CAGE_RULES, CageRule, CageRuleTables, rule_tables
+from shared.augment.cage_rules import DEFAULT_CAGE_RULES, CageRule, CageRuleTables, missing_rules, rule_tables
 from shared.augment.frames import points_cam_to_obj, points_obj_to_cam
-from shared.categories import CATEGORIES
 
 _N_DRAWS = 15  # 3 scales, 6 face moves, 3 mid-plane moves, taper end and factor, apply
 
@@ -42,7 +41,7 @@ class DeformConfig:
 
     Attributes:
         probability: chance that an object is deformed (the others keep the identity cage).
-        rules: per-category ranges; every category of ``shared.categories.CATEGORIES`` needs one.
+        rules: per-category ranges; every registered category needs one.
     """
 
     probability: float = 0.8
@@ -51,7 +50,7 @@ class DeformConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.probability <= 1:
             raise ValueError(f"DeformConfig.probability must be in [0, 1], got {self.probability}")
-        missing = [c for c in CATEGORIES if c not in self.rules]
+        missing = missing_rules(self.rules)
         if missing:
             raise ValueError(f"DeformConfig.rules lack categories {missing}")
 

@@ -1,6 +1,8 @@
 """Per-category rules of the box-cage deformation: what may change, by how much, and why it stays exact.
 
 CONVENTIONS
+- :data:`CAGE_RULES` is the registry: :func:`register_cage_rule` gives a category its default rule
+  (docs/shapes.md, "Adding a category"); the deformation refuses a category without one.
 - Canonical object frames (docs/conventions.md): +Y up; bottle, bowl and can are surfaces of
   revolution about Y; a mug's body axis is parallel to Y with the handle toward +X; laptop hinge
   along X at the back (-Z); camera lens toward +Z.
@@ -26,7 +28,7 @@ from types import MappingProxyType
 
 import torch
 
-from shared.categories import CATEGORIES
+from shared.categories import CATEGORY_SPECS, check_category
 
 Range = tuple[float, float]
 
@@ -79,24 +81,37 @@ class CageRule:
 
 _Y_FACES = (0.0, 0.0, 0.05, 0.05, 0.0, 0.0)
 
-#: Default rules: FS-Net's U(0.8, 1.2) extent scaling for every category, plus the moves the
-#: category's shape family allows (see the module docstring).
-DEFAULT_CAGE_RULES: Mapping[str, CageRule] = MappingProxyType({
-    "bottle": CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.15, 0.0)),
-    "bowl": CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.1, 0.0),
-                     taper_ends=(True, False), taper_min=0.7),
-    "camera": CageRule(scale_range=((0.85, 1.15),) * 3, face_move=(0.05,) * 6,
-                       mid_plane_move=(0.0, 0.0, 0.1)),
-    "can": CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.1, 0.0),
-                    taper_ends=(True, True), taper_min=0.85),
-    "laptop": CageRule(face_move=(0.05,) * 6, mid_plane_move=(0.0, 0.1, 0.0)),
-    "mug": CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.1, 0.0)),
-})
+#: The registry, category name -> rule: FS-Net's U(0.8, 1.2) extent scaling for every category,
+#: plus the moves the category's shape family allows (see the module docstring).
+CAGE_RULES: dict[str, CageRule] = {}
+
+#: The registry, read only: the rules a DeformConfig uses unless it is given its own.
+DEFAULT_CAGE_RULES: Mapping[str, CageRule] = MappingProxyType(CAGE_RULES)
+
+
+def register_cage_rule(category: str, rule: CageRule) -> CageRule:
+    """Make ``rule`` the default cage rule of ``category`` (a registered category)."""
+    name = check_category(category)
+    if name in CAGE_RULES:
+        raise ValueError(f"category {name!r} already has a cage rule")
+    CAGE_RULES[name] = rule
+    return rule
+
+
+register_cage_rule("bottle", CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.15, 0.0)))
+register_cage_rule("bowl", CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.1, 0.0),
+                                    taper_ends=(True, False), taper_min=0.7))
+register_cage_rule("camera", CageRule(scale_range=((0.85, 1.15),) * 3, face_move=(0.05,) * 6,
+                                      mid_plane_move=(0.0, 0.0, 0.1)))
+register_cage_rule("can", CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.1, 0.0),
+                                   taper_ends=(True, True), taper_min=0.85))
+register_cage_rule("laptop", CageRule(face_move=(0.05,) * 6, mid_plane_move=(0.0, 0.1, 0.0)))
+register_cage_rule("mug", CageRule(tie_xz=True, face_move=_Y_FACES, mid_plane_move=(0.0, 0.1, 0.0)))
 
 
 @dataclass(frozen=True)
 class CageRuleTables:
-    """The rules of every category as tensors indexed by category index (C = 6 rows)."""
+    """The rules of every registered category as tensors indexed by category index (C rows)."""
 
     scale_low: torch.Tensor  # (C, 3)
     scale_high: torch.Tensor  # (C, 3)
@@ -107,12 +122,17 @@ class CageRuleTables:
     taper_min: torch.Tensor  # (C,)
 
 
+def missing_rules(rules: Mapping[str, CageRule]) -> list[str]:
+    """The registered categories ``rules`` has no rule for."""
+    return [c for c in CATEGORY_SPECS if c not in rules]
+
+
 def rule_tables(rules: Mapping[str, CageRule], device: torch.device, dtype: torch.dtype) -> CageRuleTables:
-    """Tensors of the rules, rows in the order of ``shared.categories.CATEGORIES``."""
-    missing = [c for c in CATEGORIES if c not in rules]
+    """Tensors of the rules, rows in category index order (``shared.categories.CATEGORY_SPECS``)."""
+    missing = missing_rules(rules)
     if missing:
         raise ValueError(f"cage rules lack categories {missing}")
-    ordered = [rules[c] for c in CATEGORIES]
+    ordered = [rules[c] for c in CATEGORY_SPECS]
 
     def table(values: list, kind: torch.dtype = dtype) -> torch.Tensor:
         return torch.tensor(values, dtype=kind, device=device)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.categories import CATEGORIES, Category, mean_size_m
+from shared.categories import CATEGORIES, Category, category_spec, mean_size_m
 from shared.geometry import bbox_xyxy_from_mask, pixel_grid
 from shared.messages.common import Intrinsics
 from shared.messages.frame import Frame, FrameMeta, ObjectAnnotation, make_frame
@@ -164,4 +164,4 @@ def _annotation(instance_id: int, box: BoxObject, mask: np.ndarray, alone: np.nd
         bbox_xyxy=None if bbox is None else list(bbox),
         visible_fraction=int(visible.sum()) / n_alone if n_alone else 0.0,
         visible_pixels=int(visible.sum()),
-        handle_visible=True if box.category == "mug" else None)
+        handle_visible=True if category_spec(box.category).handle else None)

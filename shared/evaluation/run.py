@@ -28,12 +28,9 @@ from shared.messages.frame import Frame
 from shared.messages.pose import PoseEstimate
 
 BoxSource = Literal["gt", "jitter"]
-DEFAULT_MODEL = Path("models/default")
-
-
 def resolve_model(checkpoint: str | Path) -> Path:
-    """``default`` is the shipped model; otherwise a checkpoint directory, weights file or run folder."""
-    path = DEFAULT_MODEL if str(checkpoint) == "default" else Path(checkpoint)
+    """A checkpoint directory, weights file or run folder (the CLI resolves ``default`` to the shipped model)."""
+    path = Path(checkpoint)
     resolved = resolve_checkpoint(path)
     if resolved is None:
         raise ModelLoadError(f"{path} holds no checkpoint (model.safetensors + model.json)")

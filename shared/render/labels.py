@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from shared.categories import category_spec
 from shared.geometry.boxes import bbox_xyxy_from_mask
 from shared.messages import ObjectAnnotation
 from shared.render.regions import image_region, object_region
@@ -50,7 +51,7 @@ def annotate_objects(objects: Sequence[PlacedObject], camera: Camera, passes: Re
             box = bbox_xyxy_from_mask(mine)
             if box is not None:
                 bbox = [box[0] + region.u0, box[1] + region.v0, box[2] + region.u0, box[3] + region.v0]
-            if obj.shape.category == "mug" and obj.shape.handle_faces is not None:
+            if category_spec(obj.shape.category).handle and obj.shape.handle_faces is not None:
                 handle_px = int(np.count_nonzero(mine & passes.handle[region.slices()]))
                 handle_visible = handle_px >= handle_min_pixels
         if silhouette is None:

@@ -1,6 +1,8 @@
 """Procedural object shapes, one parametric family per category, deterministic from (category, seed).
 
 CONVENTIONS
+- :data:`SHAPE_FAMILIES` is the registry: a function decorated with :func:`register_shape_family`
+  is the family of its category (docs/shapes.md, "Adding a category").
 - Shapes come out in the canonical frame of their category (docs/conventions.md): metres,
   origin at the tight box centre, +Y up.
 - The parameters of instance (category, seed) are drawn from
@@ -12,7 +14,7 @@ CONVENTIONS
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import numpy as np
@@ -30,13 +32,39 @@ from shared.shapes.parts import Part, assemble_shape
 Split = Literal["train", "test"]
 SPLITS: tuple[Split, ...] = ("train", "test")
 
-_BUILDERS: dict[str, Callable[[np.random.Generator], list[Part]]] = {
-    "bottle": lambda rng: bottle_parts(sample_bottle_params(rng)),
-    "bowl": lambda rng: bowl_parts(sample_bowl_params(rng)),
-    "camera": lambda rng: camera_parts(sample_camera_params(rng)),
-    "can": lambda rng: can_parts(sample_can_params(rng)),
-    "laptop": lambda rng: laptop_parts(sample_laptop_params(rng)),
-}
+#: A shape family: instance parameters drawn from the generator -> (parts, handle parts); handle
+#: parts (empty but for a category with a handle) are marked in ``ObjectShape.handle_faces``.
+ShapeFamily = Callable[[np.random.Generator], tuple[Sequence[Part], Sequence[Part]]]
+
+#: The registry, category name -> shape family.
+SHAPE_FAMILIES: dict[str, ShapeFamily] = {}
+
+
+def register_shape_family(category: str) -> Callable[[ShapeFamily], ShapeFamily]:
+    """Decorator: the function becomes the procedural family of ``category`` (a registered category)."""
+    name = check_category(category)
+
+    def register(family: ShapeFamily) -> ShapeFamily:
+        if name in SHAPE_FAMILIES:
+            raise ValueError(f"category {name!r} already has a shape family")
+        SHAPE_FAMILIES[name] = family
+        return family
+
+    return register
+
+
+def _without_handle(sample: Callable[[np.random.Generator], object],
+                    build: Callable[..., list[Part]]) -> ShapeFamily:
+    """The family of a category without a handle: parameters drawn by ``sample``, parts by ``build``."""
+    return lambda rng: (build(sample(rng)), [])
+
+
+register_shape_family("bottle")(_without_handle(sample_bottle_params, bottle_parts))
+register_shape_family("bowl")(_without_handle(sample_bowl_params, bowl_parts))
+register_shape_family("camera")(_without_handle(sample_camera_params, camera_parts))
+register_shape_family("can")(_without_handle(sample_can_params, can_parts))
+register_shape_family("laptop")(_without_handle(sample_laptop_params, laptop_parts))
+register_shape_family("mug")(lambda rng: mug_parts(sample_mug_params(rng)))
 
 
 def instance_seed(split: Split, index: int) -> int:
@@ -57,15 +85,15 @@ def make_procedural_shape(category: str, seed: int) -> ObjectShape:
     """Generate instance ``seed`` (>= 0) of a category's procedural family.
 
     Returns:
-        An ObjectShape with mesh_id ``procedural/<category>/<seed:06d>``; for mugs,
-        ``handle_faces`` marks the handle.
+        An ObjectShape with mesh_id ``procedural/<category>/<seed:06d>``; for a category with a
+        handle (mugs), ``handle_faces`` marks the handle.
     """
     name: Category = check_category(category)
+    if name not in SHAPE_FAMILIES:
+        raise ValueError(f"category {name!r} has no procedural shape family (register_shape_family)")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"shape seed must be a non-negative integer, got {seed!r}")
     rng = np.random.default_rng([category_index(name), int(seed)])
     mesh_id = f"procedural/{name}/{int(seed):06d}"
-    if name == "mug":
-        body, handle = mug_parts(sample_mug_params(rng))
-        return assemble_shape(name, mesh_id, body, handle_parts=handle)
-    return assemble_shape(name, mesh_id, _BUILDERS[name](rng))
+    parts, handle_parts = SHAPE_FAMILIES[name](rng)
+    return assemble_shape(name, mesh_id, parts, handle_parts=handle_parts)

@@ -15,7 +15,7 @@ from shared.augment import (
     points_cam_to_obj,
     sample_cage_deformations,
 )
-from shared.categories import CATEGORIES, mean_size_m
+from shared.categories import CATEGORIES, category_index, mean_size_m
 from shared.geometry import random_rotations
 
 ALWAYS = DeformConfig(probability=1.0)
@@ -71,7 +71,7 @@ def posed_batch(category: str, unit_points: np.ndarray, batch: int, rng: np.rand
     seg = np.concatenate([np.ones(points.shape[:2]), np.zeros((batch, n_background))], axis=1)
     return {"points": torch.from_numpy(np.concatenate([points, background], axis=1)),
             "seg": torch.from_numpy(seg.astype(np.int64)),
-            "category": torch.full((batch,), CATEGORIES.index(category), dtype=torch.int64),
+            "category": torch.full((batch,), category_index(category), dtype=torch.int64),
             "rotation": torch.from_numpy(rotation), "translation_m": torch.from_numpy(translation),
             "size_m": torch.from_numpy(size)}
 

@@ -31,12 +31,13 @@ import torch
 
 from shared.augment.cage_rules import DEFAULT_CAGE_RULES, CageRule, CageRuleTables, missing_rules, rule_tables
 from shared.augment.frames import points_cam_to_obj, points_obj_to_cam
+from shared.config import Config, bounded
 
 _N_DRAWS = 15  # 3 scales, 6 face moves, 3 mid-plane moves, taper end and factor, apply
 
 
 @dataclass(frozen=True)
-class DeformConfig:
+class DeformConfig(Config):
     """Box-cage deformation settings.
 
     Attributes:
@@ -44,12 +45,11 @@ class DeformConfig:
         rules: per-category ranges; every registered category needs one.
     """
 
-    probability: float = 0.8
+    probability: float = bounded(0.8, ge=0, le=1)
     rules: Mapping[str, CageRule] = field(default_factory=lambda: DEFAULT_CAGE_RULES)
 
     def __post_init__(self) -> None:
-        if not 0 <= self.probability <= 1:
-            raise ValueError(f"DeformConfig.probability must be in [0, 1], got {self.probability}")
+        super().__post_init__()
         missing = missing_rules(self.rules)
         if missing:
             raise ValueError(f"DeformConfig.rules lack categories {missing}")

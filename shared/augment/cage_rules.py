@@ -29,12 +29,13 @@ from types import MappingProxyType
 import torch
 
 from shared.categories import CATEGORY_SPECS, check_category
+from shared.config import Config, bounded
 
 Range = tuple[float, float]
 
 
 @dataclass(frozen=True)
-class CageRule:
+class CageRule(Config):
     """The deformation ranges of one category.
 
     Attributes:
@@ -50,28 +51,22 @@ class CageRule:
 
     scale_range: tuple[Range, Range, Range] = ((0.8, 1.2), (0.8, 1.2), (0.8, 1.2))
     tie_xz: bool = False
-    face_move: tuple[float, float, float, float, float, float] = (0.0,) * 6
-    mid_plane_move: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    face_move: tuple[float, float, float, float, float, float] = bounded((0.0,) * 6, ge=0)
+    mid_plane_move: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), ge=0, lt=0.5)
     taper_ends: tuple[bool, bool] = (False, False)
-    taper_min: float = 1.0
+    taper_min: float = bounded(1.0, gt=0, le=1)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for axis, (low, high) in zip("xyz", self.scale_range, strict=True):
             if not 0 < low <= high:
                 raise ValueError(f"CageRule.scale_range[{axis}] must satisfy 0 < low <= high, "
                                  f"got {(low, high)}")
-        if len(self.face_move) != 6 or any(not 0 <= m for m in self.face_move):
-            raise ValueError(f"CageRule.face_move must be 6 values >= 0, got {self.face_move}")
         for axis in range(3):
             # Both faces of an axis moving inward by their maximum must leave a positive extent.
             if self.face_move[2 * axis] + self.face_move[2 * axis + 1] >= self.scale_range[axis][0]:
                 raise ValueError(f"CageRule.face_move on axis {'xyz'[axis]} could collapse the box: "
                                  f"{self.face_move[2 * axis:2 * axis + 2]} vs scale {self.scale_range[axis]}")
-        if len(self.mid_plane_move) != 3 or any(not 0 <= m < 0.5 for m in self.mid_plane_move):
-            raise ValueError(f"CageRule.mid_plane_move must be 3 values in [0, 0.5), "
-                             f"got {self.mid_plane_move}")
-        if not 0 < self.taper_min <= 1:
-            raise ValueError(f"CageRule.taper_min must be in (0, 1], got {self.taper_min}")
         moves_x_or_z = any(self.face_move[i] for i in (0, 1, 4, 5)) or self.mid_plane_move[0] \
             or self.mid_plane_move[2]
         if self.tie_xz and (self.scale_range[0] != self.scale_range[2] or moves_x_or_z):

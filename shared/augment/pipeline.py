@@ -21,12 +21,13 @@ from shared.augment.cage import DeformConfig, apply_cage_deformation, sample_cag
 from shared.augment.cage_rules import CageRuleTables, rule_tables
 from shared.augment.point_jitter import PointJitterConfig, jitter_points
 from shared.augment.rigid import RigidPerturbConfig, apply_rigid_perturbation, sample_rigid_perturbations
+from shared.config import Config
 
 REQUIRED_KEYS = ("points", "seg", "category", "rotation", "translation_m", "size_m")
 
 
 @dataclass(frozen=True)
-class AugmentConfig:
+class AugmentConfig(Config):
     """The three online augmentations; each has its own probability or scale (0 turns it off)."""
 
     deform: DeformConfig = field(default_factory=DeformConfig)

@@ -10,9 +10,11 @@ from dataclasses import dataclass
 
 import torch
 
+from shared.config import Config, bounded
+
 
 @dataclass(frozen=True)
-class PointJitterConfig:
+class PointJitterConfig(Config):
     """Point jitter settings.
 
     Attributes:
@@ -20,13 +22,8 @@ class PointJitterConfig:
         clip_m: largest displacement per coordinate, metres (bounds the tail).
     """
 
-    sigma_m: float = 0.001
-    clip_m: float = 0.003
-
-    def __post_init__(self) -> None:
-        if self.sigma_m < 0 or self.clip_m < 0:
-            raise ValueError(f"PointJitterConfig sigma_m and clip_m must be >= 0, "
-                             f"got {self.sigma_m}, {self.clip_m}")
+    sigma_m: float = bounded(0.001, ge=0)
+    clip_m: float = bounded(0.003, ge=0)
 
 
 def jitter_points(points_cam_m: torch.Tensor, config: PointJitterConfig, generator: torch.Generator

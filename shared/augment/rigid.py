@@ -21,9 +21,11 @@ from typing import Literal
 
 import torch
 
+from shared.config import Config, bounded
+
 
 @dataclass(frozen=True)
-class RigidPerturbConfig:
+class RigidPerturbConfig(Config):
     """Rigid perturbation settings (defaults close to FS-Net's and GPV-Pose's).
 
     Attributes:
@@ -33,21 +35,10 @@ class RigidPerturbConfig:
         pivot: ``camera`` or ``object``; see the module CONVENTIONS.
     """
 
-    probability: float = 1.0
-    max_angle_deg: float = 15.0
-    max_shift_m: tuple[float, float, float] = (0.02, 0.02, 0.05)
+    probability: float = bounded(1.0, ge=0, le=1)
+    max_angle_deg: float = bounded(15.0, ge=0, le=180)
+    max_shift_m: tuple[float, float, float] = bounded((0.02, 0.02, 0.05), ge=0)
     pivot: Literal["camera", "object"] = "camera"
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.probability <= 1:
-            raise ValueError(f"RigidPerturbConfig.probability must be in [0, 1], got {self.probability}")
-        if not 0 <= self.max_angle_deg <= 180:
-            raise ValueError(f"RigidPerturbConfig.max_angle_deg must be in [0, 180], "
-                             f"got {self.max_angle_deg}")
-        if len(self.max_shift_m) != 3 or any(s < 0 for s in self.max_shift_m):
-            raise ValueError(f"RigidPerturbConfig.max_shift_m must be 3 values >= 0, got {self.max_shift_m}")
-        if self.pivot not in ("camera", "object"):
-            raise ValueError(f"RigidPerturbConfig.pivot must be 'camera' or 'object', got {self.pivot!r}")
 
 
 def sample_rigid_perturbations(batch: int, config: RigidPerturbConfig, generator: torch.Generator,

@@ -15,9 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.config import Config, bounded
+
 
 @dataclass(frozen=True)
-class BoxJitterConfig:
+class BoxJitterConfig(Config):
     """Random shift and scale of a ground-truth 2D box (defaults: FS-Net's public code).
 
     Attributes:
@@ -25,16 +27,13 @@ class BoxJitterConfig:
         scale_range: (low, high) of the independent width and height scale factors.
     """
 
-    shift_fraction: float = 0.1
-    scale_range: tuple[float, float] = (0.9, 1.2)
+    shift_fraction: float = bounded(0.1, ge=0, lt=0.5)
+    scale_range: tuple[float, float] = bounded((0.9, 1.2), gt=0)
 
     def __post_init__(self) -> None:
-        if not 0 <= self.shift_fraction < 0.5:
-            raise ValueError(f"BoxJitterConfig.shift_fraction must be in [0, 0.5), got {self.shift_fraction}")
-        low, high = self.scale_range
-        if not 0 < low <= high:
-            raise ValueError(f"BoxJitterConfig.scale_range must satisfy 0 < low <= high, "
-                             f"got {self.scale_range}")
+        super().__post_init__()
+        if self.scale_range[0] > self.scale_range[1]:
+            raise ValueError(f"BoxJitterConfig.scale_range must have low <= high, got {self.scale_range}")
 
 
 def jitter_bbox(bbox_xyxy: tuple[float, float, float, float], config: BoxJitterConfig,

@@ -24,12 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.categories import mean_size_m
+from shared.config import Config, bounded
 from shared.data.skips import SkipReason
 from shared.geometry import backproject_pixels, bbox_pixel_slices
 
 
 @dataclass(frozen=True)
-class CropConfig:
+class CropConfig(Config):
     """How a box becomes network input points; the same values at training and inference.
 
     Attributes:
@@ -44,20 +45,10 @@ class CropConfig:
             its rim).
     """
 
-    n_points: int = 1028
-    min_points: int = 32
-    radius_scale: float = 1.0
-    centre_fraction: float = 0.5
-
-    def __post_init__(self) -> None:
-        if self.n_points < 1:
-            raise ValueError(f"CropConfig.n_points must be >= 1, got {self.n_points}")
-        if self.min_points < 1:
-            raise ValueError(f"CropConfig.min_points must be >= 1, got {self.min_points}")
-        if not self.radius_scale > 0:
-            raise ValueError(f"CropConfig.radius_scale must be > 0, got {self.radius_scale}")
-        if not 0 < self.centre_fraction <= 1:
-            raise ValueError(f"CropConfig.centre_fraction must be in (0, 1], got {self.centre_fraction}")
+    n_points: int = bounded(1028, ge=1)
+    min_points: int = bounded(32, ge=1)
+    radius_scale: float = bounded(1.0, gt=0)
+    centre_fraction: float = bounded(0.5, gt=0, le=1)
 
 
 @dataclass(frozen=True, eq=False)

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shared.categories import Category, category_index, is_symmetric
+from shared.config import Config, bounded
 from shared.data.box_jitter import BoxJitterConfig, jitter_bbox
 from shared.data.crop import CropConfig, crop_object
 from shared.data.relabel import box_labels
@@ -29,7 +30,7 @@ from shared.messages.frame import Frame, FrameMeta, ObjectAnnotation
 
 
 @dataclass(frozen=True)
-class SampleConfig:
+class SampleConfig(Config):
     """How a frame becomes training samples.
 
     Attributes:
@@ -40,23 +41,15 @@ class SampleConfig:
             (measured trade-off in docs/data-pipeline.md).
         min_visible_pixels: objects with fewer visible mask pixels are skipped before cropping
             (Object-DeformNet drops instances under 64 valid depth pixels).
-        min_object_points: samples with fewer sampled points labelled object are skipped
-            (FS-Net skips samples with fewer than 10 segmented points).
+        min_labelled_object_points: samples with fewer sampled points labelled object (by the
+            ground-truth box) are skipped (FS-Net skips samples with fewer than 10 segmented points).
     """
 
     crop: CropConfig = field(default_factory=CropConfig)
     jitter: BoxJitterConfig = field(default_factory=BoxJitterConfig)
-    relabel_margin_m: float = 0.006
-    min_visible_pixels: int = 64
-    min_object_points: int = 10
-
-    def __post_init__(self) -> None:
-        if self.relabel_margin_m < 0:
-            raise ValueError(f"SampleConfig.relabel_margin_m must be >= 0, got {self.relabel_margin_m}")
-        if self.min_visible_pixels < 0:
-            raise ValueError(f"SampleConfig.min_visible_pixels must be >= 0, got {self.min_visible_pixels}")
-        if self.min_object_points < 1:
-            raise ValueError(f"SampleConfig.min_object_points must be >= 1, got {self.min_object_points}")
+    relabel_margin_m: float = bounded(0.006, ge=0)
+    min_visible_pixels: int = bounded(64, ge=0)
+    min_labelled_object_points: int = bounded(10, ge=1, former="min_object_points")
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,7 +127,7 @@ def object_sample(frame: Frame, annotation: ObjectAnnotation, config: SampleConf
     translation = np.asarray(annotation.translation_m, dtype=np.float64)
     size = np.asarray(annotation.size_m, dtype=np.float64)
     seg = box_labels(crop.points_cam_m, rotation, translation, size, config.relabel_margin_m)
-    if seg.sum() < config.min_object_points:
+    if seg.sum() < config.min_labelled_object_points:
         return SkipReason.FEW_OBJECT_POINTS
     # A mug without a handle-visibility label is taken as showing its handle (not symmetric).
     handle_visible = True if annotation.handle_visible is None else annotation.handle_visible

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 from shared.categories import CATEGORIES, MEAN_SIZE_M, SYMMETRIC_ABOUT_Y
+from shared.config import from_dict
 from shared.model.representations import representation_class
 
 if TYPE_CHECKING:
@@ -150,7 +151,7 @@ class FSNetConfig:
         version = data.pop("format_version", None)
         if version != CONFIG_FORMAT_VERSION:
             raise ValueError(f"model config format_version {version!r}, this code reads {CONFIG_FORMAT_VERSION}")
-        return _from_dict(cls, data)
+        return from_dict(cls, data)
 
     @classmethod
     def from_json(cls, text: str) -> FSNetConfig:
@@ -237,44 +238,3 @@ def _check_reals(config: FSNetConfig) -> None:
             raise ValueError(f"{name} must be positive, got {value}")
     if not 0 <= config.heads.dropout < 1:
         raise ValueError(f"heads.dropout must be in [0, 1), got {config.heads.dropout}")
-
-
-def _from_dict(cls: type, data: Any, path: str = "") -> Any:
-    if not isinstance(data, dict):
-        raise ValueError(f"{path or cls.__name__}: expected a JSON object, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - names
-    if unknown:
-        raise ValueError(f"{path or cls.__name__}: unknown field(s) {sorted(unknown)}")
-    prefix = f"{path}." if path else ""
-    kwargs = {name: _convert(hints[name], value, prefix + name) for name, value in data.items()}
-    return cls(**kwargs)
-
-
-_SCALARS: dict[type, tuple[type, ...]] = {bool: (bool,), int: (int,), float: (int, float), str: (str,)}
-
-
-def _convert(hint: Any, value: Any, path: str) -> Any:
-    """JSON value -> the annotated type (nested dataclasses, tuples, literals, scalars), or ``ValueError``
-    naming the field (``path``) whose value has the wrong JSON type."""
-    if dataclasses.is_dataclass(hint):
-        return _from_dict(hint, value, path)
-    origin = typing.get_origin(hint)
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise ValueError(f"{path}: expected a list, got {type(value).__name__}")
-        args = typing.get_args(hint)
-        if len(args) == 2 and args[1] is Ellipsis:
-            args = (args[0],) * len(value)
-        elif len(value) != len(args):
-            raise ValueError(f"{path}: expected {len(args)} values, got {len(value)}")
-        return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
-    if origin is Literal:
-        if not isinstance(value, str) or value not in typing.get_args(hint):
-            raise ValueError(f"{path}: {value!r} is not one of {typing.get_args(hint)}")
-        return value
-    # bool is an int in Python, but true is no point count in JSON
-    if not isinstance(value, _SCALARS[hint]) or (hint is not bool and isinstance(value, bool)):
-        raise ValueError(f"{path}: expected {hint.__name__}, got {type(value).__name__} {value!r:.40}")
-    return float(value) if hint is float else value

@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 import shared
 from shared.augment.pipeline import BatchAugmenter
+from shared.config import jsonable
 from shared.model.checkpoint import ModelCheckpointError, config_from_json, model_json
 from shared.model.config import FSNetConfig
 from shared.train.checkpoint import (
@@ -36,7 +37,7 @@ from shared.train.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from shared.train.config import TrainConfig, jsonable
+from shared.train.config import TrainConfig
 from shared.train.distributed import DistInfo
 from shared.train.metrics import METRICS_CSV, MetricsLog, plot_losses
 from shared.train.sources import BatchSource
@@ -232,7 +233,7 @@ class Trainer:
                        "replay": jsonable(self.source.stats())}
         # The crop travels with the weights: inference must sample objects exactly as training did.
         description = model_json(self.model, step=self.step, run=self.run_dir.name,
-                                 crop=jsonable(self.config.sample.crop))
+                                 crop=self.config.sample.crop.to_dict())
         try:
             saved = save_checkpoint(self.run_dir, self.step, self.model.state_dict(), description,
                                     self.optimizer, train_state, keep_last=self.config.keep_last)

@@ -129,7 +129,7 @@ def test_samples_carry_the_annotation_labels_and_are_deterministic(frames):
         np.testing.assert_array_equal(sample.rotation, annotation.rotation_matrix())
         np.testing.assert_array_equal(sample.size_m, annotation.size_m)
         assert sample.points_cam_m.shape == (CONFIG.crop.n_points, 3)
-        assert sample.seg.sum() >= CONFIG.min_object_points
+        assert sample.seg.sum() >= CONFIG.min_labelled_object_points
 
 
 def test_skips_are_counted_by_reason(frames):

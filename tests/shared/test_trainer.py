@@ -16,7 +16,7 @@ from shared.model.presets import preset_config
 from shared.train.checkpoint import latest_checkpoint, load_checkpoint
 from shared.train.config import TrainConfig
 from shared.train.distributed import DistInfo
-from shared.train.loop import Trainer
+from shared.train.loop import TRAIN_CONFIG_JSON, Trainer
 from shared.train.metrics import METRICS_CSV, MetricsLog
 from shared.train.presets import preset_train_defaults
 from shared.train.sources import BatchSource
@@ -54,7 +54,10 @@ def test_training_writes_metrics_checkpoints_and_plots(tmp_path, frames):
     assert all(np.isfinite(r["loss"]) for r in rows)
     assert {"loss_seg", "loss_rot", "loss_trans", "loss_size", "loss_rec", "lr", "samples_per_s"} <= rows[0].keys()
     assert (tmp_path / "loss.png").stat().st_size > 1000
-    assert (tmp_path / METRICS_CSV).exists() and (tmp_path / "train_config.json").exists()
+    assert (tmp_path / METRICS_CSV).exists()
+    # The saved configs load back into the config that wrote them.
+    assert TrainConfig.load(tmp_path / TRAIN_CONFIG_JSON) == config
+    assert TrainConfig.from_dict(load_checkpoint(latest_checkpoint(tmp_path)).train_state["config"]) == config
     # What inference loads: the checkpoint's model directory rebuilds the same network.
     model = load_model(latest_checkpoint(tmp_path), expected_preset="cpu")
     for name, value in model.state_dict().items():

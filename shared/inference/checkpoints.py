@@ -17,22 +17,20 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
-import typing
 from pathlib import Path
 from typing import Any
 
 from safetensors import SafetensorError
 from safetensors.torch import load as load_safetensors
 
+from shared.config import from_dict
 from shared.data import CropConfig
 from shared.inference.model import ModelFactory, ModelIdentity, PoseModel
 from shared.messages.model import MAX_WEIGHTS_BYTES
 from shared.train.checkpoint import CHECKPOINTS_DIR, MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE, latest_checkpoint
 
 MAX_MODEL_JSON_BYTES = 1 << 20  # a model.json is about 3 KB: room for 300x that of free-form metadata
-_CROP_TYPES: dict[str, type] = typing.get_type_hints(CropConfig)
 
 
 class ModelLoadError(ValueError):
@@ -144,21 +142,10 @@ def recorded_crop(model_json: dict[str, Any], path: Path | None = None) -> CropC
 
 def _typed_crop(crop: Any, source: str) -> CropConfig:
     """A JSON object of :class:`CropConfig` fields as one, each of its JSON type and in its range."""
-    if not isinstance(crop, dict):
-        raise ModelLoadError(f"{source} must be a JSON object, got {type(crop).__name__}")
-    unknown = sorted(set(crop) - set(_CROP_TYPES))
-    if unknown:
-        raise ModelLoadError(f"{source}: unknown field(s) {unknown}; the fields are {sorted(_CROP_TYPES)}")
-    for name, value in crop.items():
-        kind = _CROP_TYPES[name]
-        # bool is an int in Python, but true is no point count in JSON
-        if isinstance(value, bool) or not isinstance(value, (int,) if kind is int else (int, float)) or (
-                isinstance(value, float) and not math.isfinite(value)):
-            raise ModelLoadError(f"{source}.{name} must be a finite {kind.__name__}, got {value!r:.40}")
     try:
-        return CropConfig(**crop)
+        return from_dict(CropConfig, crop, source)
     except ValueError as e:
-        raise ModelLoadError(f"{source}: {e}") from None
+        raise ModelLoadError(str(e)) from None
 
 
 def _read_at_most(path: Path, limit: int, what: str) -> bytes:

@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 
 from shared.augment.pipeline import AugmentConfig
 from shared.config import Config, bounded
-from shared.config import jsonable as jsonable  # tools/experiments import it from here
 from shared.data.samples import SampleConfig
 
 

@@ -168,13 +168,13 @@ def test_weights_that_are_not_the_networks_tensors_are_refused(tmp_path, damage,
 
 
 BAD_CROPS = {
-    "text": ({"min_points": "32"}, "metadata.crop.min_points must be a finite int, got '32'"),
-    "a float count": ({"min_points": 32.5}, "metadata.crop.min_points must be a finite int"),
+    "text": ({"min_points": "32"}, "metadata.crop.min_points: expected int, got str '32'"),
+    "a float count": ({"min_points": 32.5}, "metadata.crop.min_points: expected int, got float"),
     "negative": ({"radius_scale": -1.0}, "radius_scale must be > 0"),
     "out of range": ({"centre_fraction": 2}, r"centre_fraction must be in \(0, 1\]"),
-    "not a number": ({"radius_scale": math.nan}, "metadata.crop.radius_scale must be a finite float"),
+    "not a number": ({"radius_scale": math.nan}, "metadata.crop: CropConfig.radius_scale must be finite"),
     "unknown field": ({"colour": 3}, r"metadata.crop: unknown field\(s\) \['colour'\]"),
-    "a list": ([1, 2], "metadata.crop must be a JSON object, got list"),
+    "a list": ([1, 2], "metadata.crop: expected a JSON object, got list"),
 }
 
 
@@ -193,7 +193,7 @@ def test_a_bad_crop_in_the_runs_train_state_is_refused_at_load(tmp_path):
     edit_json(checkpoint, lambda d: d["metadata"].pop("crop"))
     (checkpoint / TRAIN_STATE).write_text(json.dumps({"config": {"sample": {"crop": {"radius_scale": "wide"}}}}))
     refused_flat(lambda: load_checkpoint_model(checkpoint, fsnet_factory),
-                 "train_state.json: config.sample.crop.radius_scale must be a finite float")
+                 "train_state.json: config.sample.crop.radius_scale: expected float, got str")
 
 
 @pytest.fixture(scope="module")

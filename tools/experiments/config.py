@@ -16,9 +16,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 from shared.augment.cage import DeformConfig
+from shared.config import jsonable
 from shared.model.config import FSNetConfig
 from shared.model.presets import preset_config
-from shared.train.config import TrainConfig, jsonable
+from shared.train.config import TrainConfig
 from shared.train.presets import preset_train_defaults
 
 BudgetName = Literal["smoke", "small", "paper"]

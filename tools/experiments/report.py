@@ -15,8 +15,8 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from shared.config import jsonable
 from shared.files import write_atomic, write_json_atomic
-from shared.train.config import jsonable
 from tools.experiments.config import ExperimentSettings
 from tools.experiments.runner import RunResult
 

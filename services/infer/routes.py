@@ -41,8 +41,8 @@ router = APIRouter()
 async def estimate(request: Request, service: ServiceDep) -> Response:
     """Estimate the 6D pose and size of every detection in an RGB-D frame (JSON or multipart)."""
     started = time.monotonic()
-    frame = await read_estimate_input(request)
-    _, payload = await service.estimator.estimate_async(frame, started)
+    # No local for the decoded frame: the estimator lets its depth image go once it is cropped.
+    _, payload = await service.estimator.estimate_async(await read_estimate_input(request), started)
     return Response(payload, media_type=JSON)
 
 

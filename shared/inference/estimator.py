@@ -11,6 +11,7 @@ estimated gets an entry with ``error`` set and never fails the frame.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -33,6 +34,8 @@ from shared.messages import ObjectPose, PoseEstimate, TimingMs, encode_pose_esti
 #: pixels). ``model`` carries the point count and the crop parameters the model was trained with.
 CropFn = Callable[[np.ndarray, np.ndarray, tuple[float, float, float, float], str, ModelInfo, np.random.Generator],
                   "np.ndarray | str"]
+
+_NO_DEPTH = np.zeros((0, 0), np.float32)
 
 #: Receives every estimate with its encoded JSON (the zenoh pose publisher).
 EstimateSink = Callable[[PoseEstimate, bytes], None]
@@ -103,7 +106,10 @@ class Estimator:
             if problem is not None:
                 errors[i] = problem
         stacked = np.stack(points).astype(np.float32, copy=False) if points else np.zeros((0, n, 3), np.float32)
-        return Prepared(frame, started, started + self.deadline_s, info.version, stacked,
+        # The depth image is not needed past the crop: a request waiting for the network holds only its
+        # points (a 4096 x 4096 depth is 64 MB, and hundreds of requests can wait).
+        return Prepared(dataclasses.replace(frame, depth_m=_NO_DEPTH), started, started + self.deadline_s, info.version,
+                        stacked,
                         np.asarray(category, dtype=np.int64), rows, errors, 1e3 * (time.monotonic() - t0))
 
     def _prepare_announced(self, frame: DecodedFrame, started: float) -> Prepared:
@@ -156,6 +162,7 @@ class Estimator:
     def estimate(self, frame: DecodedFrame, started: float | None = None) -> tuple[PoseEstimate, bytes]:
         """Blocking estimate (zenoh queries and streamed frames): prepare, wait for the worker, finish."""
         prepared = self._prepare_announced(frame, time.monotonic() if started is None else started)
+        del frame  # its depth image goes as soon as the crop is done (see prepare)
         future = self._submit_announced(prepared)
         output = None
         if future is not None:
@@ -170,6 +177,7 @@ class Estimator:
         """The same as :meth:`estimate` without blocking the event loop: CPU work runs on threads and
         the wait for the worker is an await."""
         prepared = await asyncio.to_thread(self._prepare_announced, frame, started)
+        del frame  # its depth image goes as soon as the crop is done (see prepare)
         future = self._submit_announced(prepared)
         output = None
         if future is not None:

@@ -55,3 +55,27 @@ def test_non_finite_crop_points_are_one_objects_error(tmp_path):
     errors = {o.category: o.error for o in estimate.objects}
     assert errors["bottle"].startswith("the crop gave non-finite points")
     assert errors["mug"] is None and errors["bowl"] is None
+
+
+def test_a_waiting_request_holds_its_points_not_its_depth_image(tmp_path):
+    """Finding 5 (memory): a request waiting for the network kept its decoded depth image (64 MB at
+    4096 x 4096) until it was answered; only its cropped points are kept past the crop now."""
+    import gc
+    import time
+    import weakref
+
+    write_checkpoint(tmp_path / "runs" / "r", 1, seed=0)
+    service = InferenceService(infer_settings(tmp_path), tiny_factory)
+    service.start()
+    try:
+        assert service.registry.wait_idle(30) and service.registry.current is not None
+        frame = decode_request(parse_estimate_request(json.dumps(request_dict(2))))
+        depth = weakref.ref(frame.depth_m)
+        prepared = service.estimator.prepare(frame, time.monotonic())
+        del frame
+        gc.collect()
+        assert depth() is None and prepared.points.shape[0] == 2
+        estimate, _ = service.estimator.finish(prepared, None)  # what is left still makes the answer
+        assert estimate.camera_id == prepared.frame.camera_id and len(estimate.objects) == 2
+    finally:
+        service.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import shutil
 import threading
 
 import numpy as np
@@ -12,13 +13,14 @@ import pytest
 from PIL import Image
 
 from shared.categories import CATEGORIES
+from shared.files import write_atomic
 from shared.geometry.boxes import box_corners_cam
 from shared.geometry.rotations import is_rotation_matrix, quaternion_xyzw_to_matrix
 from shared.inference import PROBLEM_JSON, load_checkpoint_model
 from shared.inference.crop import training_crop
 from shared.inference.images import decode_depth_png
 from shared.messages import REAL275_INTRINSICS, PoseEstimate
-from shared.train.checkpoint import MODEL_WEIGHTS
+from shared.train.checkpoint import CHECKPOINTS_DIR, LATEST, MODEL_WEIGHTS
 from tests.services.test_infer_support import (
     infer_settings,
     multipart_parts,
@@ -244,8 +246,11 @@ def test_hot_reload_under_load_changes_the_version_and_fails_no_request(tmp_path
             count = len(seen)
             wait_for(lambda: len(seen) >= count + 5, what="answers after the swap")
             # A broken checkpoint is reported; the service keeps answering with the model it had.
-            broken = write_checkpoint(run, 3, seed=2)
+            # Made broken elsewhere, then published: the watcher never sees a moment where step 3 is valid.
+            broken = write_checkpoint(tmp_path / "staging", 3, seed=2)
             (broken / MODEL_WEIGHTS).write_bytes(b"not safetensors")
+            shutil.copytree(broken, run / CHECKPOINTS_DIR / broken.name)
+            write_atomic(run / CHECKPOINTS_DIR / LATEST, broken.name + "\n")
             with server.client() as c:
                 wait_for(lambda: c.get("/v2/models/fsnet").json()["last_load"]["ok"] is False, what="failure")
                 meta = c.get("/v2/models/fsnet").json()

@@ -28,7 +28,6 @@ from shared.messages import (
     decode_estimate_meta,
     decode_estimate_request,
 )
-from shared.messages.common import check_object_count
 from shared.messages.keys import check_key_chunk
 
 
@@ -113,11 +112,10 @@ def decode_multipart(meta: EstimateMeta, depth_png: bytes, rgb: bytes | None) ->
     return _decode(meta, depth_png, meta.depth_scale_m, rgb, time.perf_counter())
 
 
-def decode_frame_objects(frame: Frame, max_objects: int | None = None) -> DecodedFrame:
-    """A streamed frame with its annotated 2D boxes as the detections (422 above ``max_objects``)."""
+def decode_frame_objects(frame: Frame) -> DecodedFrame:
+    """A streamed frame with its annotated 2D boxes as the detections (the stream refuses, and counts,
+    frames over the server's object limit before they get here: shared/inference/stream.py)."""
     started = time.perf_counter()
-    with _inference_errors():
-        check_object_count(len(frame.meta.objects), max_objects, f"frame {frame.meta.source_id}/{frame.meta.seq}")
     objects = [ObjectQuery(o.category, 1.0, tuple(o.bbox_xyxy), o.instance_id) if o.bbox_xyxy is not None
                else ObjectQuery(o.category, 1.0, (0.0, 0.0, 0.0, 0.0), o.instance_id,
                                 error="not visible in the frame (no 2D box)")

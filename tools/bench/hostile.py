@@ -79,9 +79,9 @@ def refused_or_flagged(response: httpx.Response) -> bool:
     return response.status_code == 200 and all(o["error"] for o in response.json()["objects"])
 
 
-def _poisoning(url: str, seconds: float, clients: int, poison_rps: float) -> dict[str, float | int]:
+def _poisoning(url: str, kinds: dict[str, Poison], seconds: float, clients: int,
+               poison_rps: float) -> dict[str, float | int]:
     body = estimate_body(1)
-    kinds = poisons()
     stop = threading.Event()
     lock = threading.Lock()
     latencies: list[float] = []
@@ -177,9 +177,8 @@ def _half_open(url: str, connections: int, header_timeout_s: float, requests: in
             "half_open_p50_ratio": held / baseline, "half_open_closed_in_time": closed}
 
 
-def _refusal(url: str, requests: int) -> dict[str, float]:
+def _refusal(url: str, poison: Poison, requests: int) -> dict[str, float]:
     """How long a 2000-detection request takes to be refused, end to end over loopback, one at a time."""
-    poison = poisons()["2000_detections"]
     latencies = []
     with httpx.Client(base_url=url, timeout=30) as client:
         for _ in range(3):  # warm-up: the first requests of a connection pay for its set-up
@@ -197,8 +196,9 @@ def run_hostile_bench(server_command: list[str], seconds: float = 30.0, clients:
                       half_open: int = 100, header_timeout_s: float = 10.0,
                       requests: int = 50) -> dict[str, float | int]:
     """Both phases against one server started from ``server_command``; returns the figures."""
+    kinds = poisons()  # built once: the 8192 x 8192 PNG takes seconds to encode
     with serving(server_command) as url:
-        figures = _refusal(url, requests)
-        figures.update(_poisoning(url, seconds, clients, poison_rps))
+        figures = _refusal(url, kinds["2000_detections"], requests)
+        figures.update(_poisoning(url, kinds, seconds, clients, poison_rps))
         figures.update(_half_open(url, half_open, header_timeout_s, requests))
     return figures

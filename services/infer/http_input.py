@@ -9,6 +9,7 @@ from fastapi import Request
 from pydantic import Field
 from starlette.datastructures import UploadFile
 
+from services.infer.settings import InferSettings
 from shared.inference import (
     DecodedFrame,
     InvalidInput,
@@ -18,8 +19,7 @@ from shared.inference import (
     parse_estimate_meta,
     parse_estimate_request,
 )
-from shared.inference.images import check_pixel_budget
-from shared.messages import EstimateMeta, EstimateRequest, Intrinsics
+from shared.messages import EstimateMeta, EstimateRequest
 from shared.messages.common import Message
 
 JSON = "application/json"
@@ -42,8 +42,8 @@ BODY_MODELS = {JSON: EstimateRequest, MULTIPART: EstimateMultipart}
 _PARTS = frozenset(EstimateMultipart.model_fields)
 
 
-def _max_objects(request: Request) -> int:
-    return request.app.state.service.settings.max_objects
+def _settings(request: Request) -> InferSettings:
+    return request.app.state.service.settings
 
 
 async def read_estimate_input(request: Request) -> DecodedFrame:
@@ -51,8 +51,8 @@ async def read_estimate_input(request: Request) -> DecodedFrame:
     media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if media_type == JSON:
         body = await request.body()
-        parsed = await asyncio.to_thread(parse_estimate_request, body, _max_objects(request))
-        return await _decode(request, parsed.intrinsics, lambda: decode_request(parsed))
+        parsed = await asyncio.to_thread(parse_estimate_request, body, _settings(request).max_objects)
+        return await _decode(request, lambda: decode_request(parsed, _settings(request).max_image_pixels))
     if media_type == MULTIPART:
         return await _read_multipart(request)
     raise UnsupportedMediaType(f"content type {media_type or '(none)'!r} is not {JSON!r} or {MULTIPART!r}")
@@ -83,14 +83,13 @@ async def _read_multipart(request: Request) -> DecodedFrame:
         if not isinstance(depth_part, UploadFile) or not isinstance(rgb_part, UploadFile | None):
             raise InvalidInput("depth (and rgb, if given) must be file parts with the raw image bytes")
         depth, rgb = await _part_bytes(depth_part), await _part_bytes(rgb_part)
-    parsed = await asyncio.to_thread(parse_estimate_meta, meta, _max_objects(request))
-    return await _decode(request, parsed.intrinsics, lambda: decode_multipart(parsed, depth, rgb))
+    parsed = await asyncio.to_thread(parse_estimate_meta, meta, _settings(request).max_objects)
+    return await _decode(request, lambda: decode_multipart(parsed, depth, rgb, _settings(request).max_image_pixels))
 
 
-async def _decode(request: Request, intrinsics: Intrinsics, decode: Callable[[], DecodedFrame]) -> DecodedFrame:
-    """Decode off the event loop within the server's image budget: the pixels of each image, refused
-    before any decoding, and how many requests decode at once (the others wait their turn)."""
-    check_pixel_budget(intrinsics.width, intrinsics.height, request.app.state.service.settings.max_image_pixels)
+async def _decode(request: Request, decode: Callable[[], DecodedFrame]) -> DecodedFrame:
+    """Decode off the event loop, at most FSNET_MAX_CONCURRENT_DECODES requests at once (the others wait
+    their turn); ``decode`` refuses images over the pixel budget before decoding any."""
     async with _decode_slots(request):
         return await asyncio.to_thread(decode)
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.inference.errors import BadInput, InvalidInput
-from shared.inference.images import b64decode, check_color_image, decode_depth_png
+from shared.inference.images import b64decode, check_color_image, check_pixel_budget, decode_depth_png
 from shared.messages import (
     Detection,
     EstimateMeta,
@@ -99,17 +99,26 @@ def _decode(fields: EstimateRequest | EstimateMeta, depth_png: bytes, scale_m: f
                         _objects(fields.detections), 1e3 * (time.perf_counter() - started))
 
 
-def decode_request(request: EstimateRequest) -> DecodedFrame:
-    """Decode the images of a JSON request."""
+def decode_request(request: EstimateRequest, max_pixels: int | None = None) -> DecodedFrame:
+    """Decode the images of a JSON request; 413 for images over ``max_pixels``, before any byte is decoded."""
     started = time.perf_counter()
+    _check_budget(request.intrinsics, max_pixels)
     depth = b64decode(request.depth.png_base64, "depth.png_base64")
     rgb = b64decode(request.rgb.png_base64, "rgb.png_base64") if request.rgb is not None else None
     return _decode(request, depth, request.depth.scale_m, rgb, started)
 
 
-def decode_multipart(meta: EstimateMeta, depth_png: bytes, rgb: bytes | None) -> DecodedFrame:
+def decode_multipart(meta: EstimateMeta, depth_png: bytes, rgb: bytes | None,
+                     max_pixels: int | None = None) -> DecodedFrame:
     """Decode the parts of a multipart request (the files are raw image bytes, not base64)."""
+    _check_budget(meta.intrinsics, max_pixels)
     return _decode(meta, depth_png, meta.depth_scale_m, rgb, time.perf_counter())
+
+
+def _check_budget(intrinsics: Intrinsics, max_pixels: int | None) -> None:
+    # The images must then match the intrinsics (checked from their headers): this bounds the images too.
+    if max_pixels is not None:
+        check_pixel_budget(intrinsics.width, intrinsics.height, max_pixels)
 
 
 def decode_frame_objects(frame: Frame) -> DecodedFrame:

@@ -25,7 +25,6 @@ from pydantic import SecretStr
 
 from shared.inference.errors import BadInput, InferenceError, Overloaded, Unauthorized
 from shared.inference.estimator import Estimator
-from shared.inference.images import check_pixel_budget
 from shared.inference.inputs import decode_request, parse_estimate_request
 from shared.inference.metrics import InferenceMetrics
 from shared.messages.keys import ESTIMATE
@@ -65,9 +64,7 @@ class EstimateQueryable:
             if query.payload is None:
                 raise BadInput("the query has no payload; send an EstimateRequest as JSON")
             request = parse_estimate_request(query.payload.to_bytes(), self._max_objects)
-            if self._max_image_pixels is not None:  # before any image is decoded, as over HTTP
-                check_pixel_budget(request.intrinsics.width, request.intrinsics.height, self._max_image_pixels)
-            _, payload = self._estimator.estimate(decode_request(request))
+            _, payload = self._estimator.estimate(decode_request(request, self._max_image_pixels))
             query.reply(ESTIMATE, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
             query.drop()
             result = "ok"

@@ -68,7 +68,11 @@ def recorded_step(checkpoint: Path | None) -> int:
     """The step a checkpoint folder's ``train_state.json`` records; 0 for no checkpoint (a new run)."""
     if checkpoint is None:
         return 0
-    return int(json.loads((Path(checkpoint) / TRAIN_STATE).read_text())["step"])
+    return _state_step(json.loads((Path(checkpoint) / TRAIN_STATE).read_text()))
+
+
+def _state_step(train_state: dict[str, Any]) -> int:
+    return int(train_state["step"])  # save_checkpoint writes it there
 
 
 def step_dirs(run_dir: Path) -> list[Path]:
@@ -262,6 +266,11 @@ class LoadedCheckpoint:
     model_json: dict[str, Any]
     train_state: dict[str, Any]
     optimizer_state: dict[str, Any] | None
+
+    @property
+    def step(self) -> int:
+        """The step the checkpoint's train state records (what :func:`recorded_step` reads from a folder)."""
+        return _state_step(self.train_state)
 
 
 def load_checkpoint(path: Path, map_location: str | torch.device = "cpu", weights_only: bool = False

@@ -32,7 +32,6 @@ from shared.train.checkpoint import (
     SavedCheckpoint,
     latest_checkpoint,
     load_checkpoint,
-    recorded_step,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -134,7 +133,7 @@ class Trainer:
             if ckpt.optimizer_state is not None:
                 self.optimizer.load_state_dict(ckpt.optimizer_state)
             set_rng_state(ckpt.train_state["rng"], {})
-            self.step = recorded_step(latest)
+            self.step = ckpt.step
             log.info("resumed %s at step %d", latest, self.step)
         elif init_from is not None:
             ckpt = load_checkpoint(init_from, map_location=self.device, weights_only=True)

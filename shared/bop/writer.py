@@ -33,7 +33,7 @@ import shared
 from shared.bop import layout
 from shared.bop.files import read_json, write_bop_json, write_png_atomic
 from shared.bop.models import model_info, model_ply_bytes
-from shared.files import write_atomic
+from shared.files import write_atomic, write_json_atomic
 from shared.messages import Intrinsics
 from shared.render.frames import RenderedView
 from shared.render.scene import Scene
@@ -74,7 +74,7 @@ def claim_folder(root: Path) -> None:
     check_folder(root)
     if not (root / DATASET_MARKER).is_file():
         root.mkdir(parents=True, exist_ok=True)
-        write_bop_json(root / DATASET_MARKER, {"written_by": "fsnet", "version": shared.__version__})
+        write_json_atomic(root / DATASET_MARKER, {"written_by": "fsnet", "version": shared.__version__})
 
 
 def _written_before_the_marker(root: Path) -> bool:

@@ -26,12 +26,12 @@ $(PY):
 
 # torch first, pinned: on machines without CUDA this takes the CPU build; an unpinned torch
 # pulled in by another package would download a multi-GB CUDA build.
-$(STAMP_RUN): pyproject.toml | $(PY)
+$(STAMP_RUN): pyproject.toml setup.py | $(PY)
 	$(PIP) install --quiet torch==$(TORCH_VERSION)
 	$(PIP) install --quiet -e .
 	touch $@
 
-$(STAMP_DEV): pyproject.toml $(STAMP_RUN)
+$(STAMP_DEV): pyproject.toml setup.py $(STAMP_RUN)
 	$(PIP) install --quiet -e '.[dev]'
 	touch $@
 
@@ -62,7 +62,7 @@ results: install system-deps
 	$(FSNET) eval --checkpoint default --data data/test --boxes jitter --out out/results/jitter
 	$(FSNET) eval --checkpoint default --data data/test-clean --out out/results/clean
 	$(FSNET) eval --checkpoint default --data data/test-far --out out/results/far
-	$(PY) -m tools.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies
+	$(PY) -m fsnet.tools.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies
 
 # The paper's studies under the `small` budget (hours on a 2-core CPU; each command resumes where it
 # stopped), published to docs/studies/ and into docs/results.md (docs/experiments.md).
@@ -76,9 +76,9 @@ studies: install system-deps
 	$(FSNET) experiment fvr-search --budget small
 	$(FSNET) experiment rotations --budget small --tuned runs/experiments/fvr-search-small
 	$(FSNET) experiment data-size --budget small
-	$(PY) -m tools.experiments.publish runs/experiments small docs/studies
+	$(PY) -m fsnet.tools.experiments.publish runs/experiments small docs/studies
 	@if [ -f out/results/gt/metrics.json ]; then \
-	  $(PY) -m tools.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies; \
+	  $(PY) -m fsnet.tools.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies; \
 	else echo "run make results to rebuild docs/results.md with the studies"; fi
 
 bench: install system-deps

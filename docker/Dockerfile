@@ -31,6 +31,7 @@ subprocess.check_call([sys.executable, "-m", "pip", "install", *deps])
 PY
 
 FROM deps AS app
+COPY setup.py /src/setup.py
 COPY shared /src/shared
 COPY services /src/services
 COPY tools /src/tools

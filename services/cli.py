@@ -8,12 +8,12 @@ from typing import Annotated
 
 import typer
 
-from services.errors import fail, settings_or_exit
-from services.infer import cli as infer_cli
-from services.render import cli as render_cli
-from services.train import cli as train_cli
-from services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, zenoh_overrides
-from shared.transport.settings import ZenohSettings
+from fsnet.services.errors import fail, settings_or_exit
+from fsnet.services.infer import cli as infer_cli
+from fsnet.services.render import cli as render_cli
+from fsnet.services.train import cli as train_cli
+from fsnet.services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, zenoh_overrides
+from fsnet.shared.transport.settings import ZenohSettings
 
 app = typer.Typer(name="fsnet", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="FS-Net with flexible vector rotation: render, train and serve category-level 6D pose.")
@@ -48,9 +48,15 @@ ThreadsOpt = Annotated[int, typer.Option(min=0, help="torch threads of CPU runs 
 
 def _experiment(name: str, budget: str, train: Path, val: Path | None, test: Path, out: Path | None, boxes: str,
                 devices: str | None, torch_threads: int, **options: object) -> None:
-    from shared.pipeline.signals import stop_event_on_signals
-    from tools.experiments import EXPERIMENTS, DataPaths, ExperimentInterrupted, ExperimentSettings, SpecMismatchError
-    from tools.experiments import budget as budget_of
+    from fsnet.shared.pipeline.signals import stop_event_on_signals
+    from fsnet.tools.experiments import (
+        EXPERIMENTS,
+        DataPaths,
+        ExperimentInterrupted,
+        ExperimentSettings,
+        SpecMismatchError,
+    )
+    from fsnet.tools.experiments import budget as budget_of
 
     if boxes not in ("gt", "jitter"):
         raise fail(f"--boxes {boxes!r}: use gt or jitter")
@@ -76,7 +82,7 @@ def experiment_rotations(budget: BudgetOpt = "small", train: TrainDirOpt = Path(
                          tuned: Annotated[Path | None, typer.Option(help="an fvr-search folder: add its tuned FVR row")]
                          = None) -> None:
     """Every rotation representation, joint and decoupled, same data, seeds and steps: the rotation error table."""
-    from tools.experiments.rotations import load_tuned
+    from fsnet.tools.experiments.rotations import load_tuned
 
     try:
         options = {"tuned": load_tuned(tuned)} if tuned else {}
@@ -133,9 +139,9 @@ def evaluate(
         raise fail(f"--boxes {boxes!r}: use gt or jitter")
     if not data.is_dir():
         raise fail(f"--data {str(data)!r} is not a folder")
-    from shared.evaluation.run import evaluate_checkpoint
-    from shared.inference.checkpoints import ModelLoadError
-    from shared.inference.default_model import DefaultModelSettings
+    from fsnet.shared.evaluation.run import evaluate_checkpoint
+    from fsnet.shared.inference.checkpoints import ModelLoadError
+    from fsnet.shared.inference.default_model import DefaultModelSettings
 
     model = settings_or_exit(DefaultModelSettings).models_dir if checkpoint == "default" else checkpoint
     try:
@@ -166,8 +172,8 @@ def up(
     seed: Annotated[int, typer.Option(min=0, help="master seed of the render workers and the trainer")] = 0,
 ) -> None:
     """Run the whole pipeline locally: zenoh router, render workers, trainer and inference service."""
-    from services.up import UpPlan, run_up
-    from shared.transport.settings import check_endpoint
+    from fsnet.services.up import UpPlan, run_up
+    from fsnet.shared.transport.settings import check_endpoint
 
     try:
         check_endpoint(zenoh_listen)
@@ -185,8 +191,8 @@ def router(
     zenoh_connect: ZenohConnectOpt = None,
 ) -> None:
     """Run a zenoh router (the hub that render, train and infer connect to)."""
-    from shared.pipeline.signals import stop_event_on_signals
-    from shared.transport.router import run_router
+    from fsnet.shared.pipeline.signals import stop_event_on_signals
+    from fsnet.shared.transport.router import run_router
 
     settings = settings_or_exit(ZenohSettings, **zenoh_overrides("router", zenoh_connect, zenoh_listen or
                                                                   ["tcp/127.0.0.1:7447"]))
@@ -199,7 +205,7 @@ def router(
 @app.command()
 def keygen() -> None:
     """Print a new model signing key pair as env-file lines: the trainer's private key, the servers' public key."""
-    from shared.security import generate_keypair
+    from fsnet.shared.security import generate_keypair
 
     signing, verify = generate_keypair()
     typer.echo(f"FSNET_MODEL_SIGNING_KEY={signing.to_base64()}")
@@ -217,8 +223,8 @@ def bench_model(
     """FS-Net inference latency (batch 1, 8) and training throughput (batch 32) vs an eager reference."""
     import torch
 
-    from tools.bench.model import run_model_bench
-    from tools.bench.report import write_json
+    from fsnet.tools.bench.model import run_model_bench
+    from fsnet.tools.bench.report import write_json
 
     torch.set_num_threads(torch_threads)
 
@@ -232,7 +238,7 @@ def bench_all(
     out: Annotated[Path, typer.Option(help="folder for bench.json and bench.md")] = Path("docs/bench"),
 ) -> None:
     """Run the transport, render, model and serve benchmarks; write bench.json and a markdown summary."""
-    from tools.bench.summary import run_all_benchmarks
+    from fsnet.tools.bench.summary import run_all_benchmarks
 
     paths = run_all_benchmarks(out, echo=typer.echo)
     typer.echo(f"wrote {', '.join(str(p) for p in paths)}")
@@ -246,8 +252,8 @@ def bench_transport(
     json_path: JsonOpt = None,
 ) -> None:
     """Frame messages vs raw zenoh bytes of the same size, publisher and subscriber in two processes."""
-    from tools.bench.report import write_json
-    from tools.bench.transport import run_transport_bench
+    from fsnet.tools.bench.report import write_json
+    from fsnet.tools.bench.transport import run_transport_bench
 
     figures = run_transport_bench(frames=frames, latency_frames=latency_frames, rate_hz=rate_hz)
     typer.echo(f"payload {figures['payload_bytes'] / 1e6:.2f} MB (640x480 RGB-D, 5 objects)")

@@ -8,7 +8,7 @@ from typing import Any, TypeVar
 import typer
 from pydantic_settings import BaseSettings
 
-from shared.settings import SettingsError, load_settings
+from fsnet.shared.settings import SettingsError, load_settings
 
 S = TypeVar("S", bound=BaseSettings)
 

@@ -4,7 +4,7 @@
                                         -> serve (HTTP :8000, streaming inference, poses)
 
 Like cli.py this module is composition, not a service: it knows every service's command line and
-imports none of them. Children run under shared.pipeline.supervisor (none outlives ``fsnet up``).
+imports none of them. Children run under fsnet.shared.pipeline.supervisor (none outlives ``fsnet up``).
 """
 
 from __future__ import annotations
@@ -16,19 +16,19 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from shared.inference.default_model import DEFAULT_MODEL_DIR
-from shared.messages.frame import decode_frame
-from shared.messages.keys import FRAMES_ALL, MODELS_ALL, POSES_ALL
-from shared.messages.model import decode_model_announcement
-from shared.messages.pose import decode_pose_estimate
-from shared.pipeline.signals import stop_event_on_signals
-from shared.pipeline.status import PipelineStatus
-from shared.pipeline.supervisor import Supervisor
-from shared.security import generate_keypair
-from shared.train.checkpoint import latest_checkpoint, recorded_step
-from shared.transport.session import open_session
-from shared.transport.settings import ZenohSettings
-from shared.transport.subscribers import DecodingSubscriber
+from fsnet.shared.inference.default_model import DEFAULT_MODEL_DIR
+from fsnet.shared.messages.frame import decode_frame
+from fsnet.shared.messages.keys import FRAMES_ALL, MODELS_ALL, POSES_ALL
+from fsnet.shared.messages.model import decode_model_announcement
+from fsnet.shared.messages.pose import decode_pose_estimate
+from fsnet.shared.pipeline.signals import stop_event_on_signals
+from fsnet.shared.pipeline.status import PipelineStatus
+from fsnet.shared.pipeline.supervisor import Supervisor
+from fsnet.shared.security import generate_keypair
+from fsnet.shared.train.checkpoint import latest_checkpoint, recorded_step
+from fsnet.shared.transport.session import open_session
+from fsnet.shared.transport.settings import ZenohSettings
+from fsnet.shared.transport.subscribers import DecodingSubscriber
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +56,7 @@ class UpPlan:
     seed: int = 0
 
     def fsnet(self) -> list[str]:
-        return [sys.executable, "-m", "services"]
+        return [sys.executable, "-m", "fsnet.services"]
 
     def zenoh_client(self) -> list[str]:
         return ["--zenoh-mode", "client", "--zenoh-connect", self.zenoh_endpoint]

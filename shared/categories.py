@@ -4,7 +4,7 @@ CONVENTIONS
 - :data:`CATEGORY_SPECS` is the registry: a :class:`CategorySpec` given to :func:`register_category`
   is a category everywhere a category is looked up by name (validation, index, symmetry, mean size);
   its procedural shape family and its cage rule register against its name in their own modules
-  (``shared.shapes.procedural``, ``shared.augment.cage_rules``). docs/shapes.md says how to add one.
+  (``fsnet.shared.shapes.procedural``, ``fsnet.shared.augment.cage_rules``). docs/shapes.md says how to add one.
 - The canonical object frame of every category is defined in docs/conventions.md; the facts of a
   spec (symmetry, mean size) are stated in that frame.
 """

@@ -10,7 +10,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 @pytest.fixture
 def free_port() -> int:
-    from shared.transport import free_tcp_port
+    from fsnet.shared.transport import free_tcp_port
 
     return free_tcp_port()
 

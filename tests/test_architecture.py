@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -15,7 +18,7 @@ CLI_LIBRARIES = ("typer", "rich", "click")
 
 
 def _package(path: Path) -> list[str]:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    parts = ["fsnet", *path.relative_to(ROOT).with_suffix("").parts]  # installed as fsnet.<folder> (setup.py)
     return parts[:-1]  # a module's package; for __init__.py, the package itself
 
 
@@ -52,8 +55,12 @@ def offenders(folder: str, *forbidden: str) -> list[str]:
             for m in sorted(imported_modules(p)) if within(m, *forbidden)]
 
 
+def project(*folders: str) -> tuple[str, ...]:
+    return tuple(f"fsnet.{f}" for f in folders)
+
+
 def test_shared_never_imports_services_or_tools():
-    assert offenders("shared", "services", "tools") == []
+    assert offenders("shared", *project("services", "tools")) == []
 
 
 def test_shared_never_imports_a_cli_library():
@@ -61,14 +68,15 @@ def test_shared_never_imports_a_cli_library():
 
 
 def test_tools_never_import_services():
-    assert offenders("tools", "services") == []
+    assert offenders("tools", *project("services")) == []
 
 
 def test_services_load_tools_only_inside_cli_commands():
     """The `fsnet` command registers `fsnet bench` and `fsnet experiment`; nothing else of a service needs a tool,
     and `fsnet --help` or a serving process never loads one."""
     bad = [f"{p.relative_to(ROOT)} imports {m}" for p in sorted((ROOT / "services").rglob("*.py"))
-           for m, in_function in imports(p) if within(m, "tools") and not (p.name == "cli.py" and in_function)]
+           for m, in_function in imports(p)
+           if within(m, *project("tools")) and not (p.name == "cli.py" and in_function)]
     assert bad == []
 
 
@@ -79,7 +87,8 @@ def subpackage_graph() -> dict[str, set[str]]:
         parts = path.relative_to(ROOT / "shared").with_suffix("").parts
         if parts == ("__init__",):
             continue
-        imported = {m.split(".")[1] for m in imported_modules(path) if within(m, "shared") and m != "shared"}
+        imported = {m.split(".")[2] for m in imported_modules(path)
+                    if within(m, "fsnet.shared") and m != "fsnet.shared"}
         graph.setdefault(parts[0], set()).update(imported - {parts[0]})
     return graph
 
@@ -111,9 +120,28 @@ def test_no_import_cycle_between_shareds_subpackages():
     graph = subpackage_graph()
     assert "inference" in graph["evaluation"]  # the graph sees real imports (evaluation/run.py)
     cycle = find_cycle(graph)
-    assert cycle is None, "import cycle: " + " -> ".join(f"shared.{c}" for c in cycle)
+    assert cycle is None, "import cycle: " + " -> ".join(f"fsnet.shared.{c}" for c in cycle)
 
 
 @pytest.mark.parametrize("service", SERVICES)
 def test_services_never_import_each_other(service):
-    assert offenders(f"services/{service}", *(f"services.{o}" for o in SERVICES if o != service)) == []
+    assert offenders(f"services/{service}", *project(*(f"services.{o}" for o in SERVICES if o != service))) == []
+
+
+def test_every_import_of_the_project_goes_through_the_fsnet_namespace():
+    """A bare ``shared.x`` would load a second copy of a module beside ``fsnet.shared.x`` (two classes of one name)."""
+    bare = [f"{p.relative_to(ROOT)} imports {m}" for folder in ("shared", "services", "tools", "tests")
+            for p in sorted((ROOT / folder).rglob("*.py")) for m in sorted(imported_modules(p))
+            if within(m, "shared", "services", "tools")]
+    assert bare == []
+
+
+def test_the_installation_exposes_fsnet_only(tmp_path):
+    """Outside the repository (no folder named shared on the path) only the fsnet namespace is importable."""
+    probe = ("import importlib.util as u; import fsnet.shared, fsnet.services.cli, fsnet.tools.bench; "
+             "print([u.find_spec(n) is None for n in ('shared', 'services', 'tools')])")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[True, True, True]"

@@ -23,7 +23,7 @@ import torch
 import typer
 import yaml
 
-from services.cli import app
+from fsnet.services.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -133,7 +133,7 @@ def test_ports_and_health_checks_agree():
 
 
 def test_inference_waits_for_the_run_folder_it_serves():
-    from shared.train.loop import TRAIN_CONFIG_JSON
+    from fsnet.shared.train.loop import TRAIN_CONFIG_JSON
 
     services = COMPOSE["services"]
     assert services["infer"]["depends_on"]["train"]["condition"] == "service_healthy"
@@ -162,7 +162,7 @@ def test_dockerfile_is_non_root_and_installs_from_pyproject():
 @pytest.mark.skipif(shutil.which("docker") is None or subprocess.run(
     ["docker", "compose", "version"], capture_output=True).returncode != 0, reason="docker compose is not installed")
 def test_docker_compose_config_passes():
-    from shared.security import generate_keypair
+    from fsnet.shared.security import generate_keypair
 
     signing, verify = generate_keypair()
     env = {**os.environ, "FSNET_MODEL_SIGNING_KEY": signing.to_base64(), "FSNET_MODEL_VERIFY_KEY": verify.to_base64()}
@@ -284,9 +284,9 @@ class Stack:
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    from shared.messages.keys import FRAMES_ALL
-    from shared.security import generate_keypair
-    from shared.transport import ZenohSettings, open_session
+    from fsnet.shared.messages.keys import FRAMES_ALL
+    from fsnet.shared.security import generate_keypair
+    from fsnet.shared.transport import ZenohSettings, open_session
 
     signing, verify = generate_keypair()
     stack = Stack(tmp_path_factory.mktemp("compose"),

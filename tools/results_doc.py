@@ -1,10 +1,10 @@
 """docs/results.md from the reports of ``make results`` (one ``fsnet eval`` output folder per setting).
 
-    python -m tools.results_doc OUT_DIR DOC_PATH [TRAINING_NOTES [STUDIES_DIR]]
+    python -m fsnet.tools.results_doc OUT_DIR DOC_PATH [TRAINING_NOTES [STUDIES_DIR]]
 
 ``OUT_DIR`` holds ``gt/``, ``jitter/``, ``clean/`` and ``far/`` (each with metrics.json, metrics.md,
 run.json and the curve PNGs); the curves of ``gt`` are copied next to the document. ``STUDIES_DIR``
-(docs/studies, filled by :mod:`tools.experiments.publish`) adds the section of the paper's studies.
+(docs/studies, filled by :mod:`fsnet.tools.experiments.publish`) adds the section of the paper's studies.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from tools.experiments.publish import studies_section
+from fsnet.tools.experiments.publish import studies_section
 
 #: (folder, what the setting is) in the order of the robustness table.
 SETTINGS = (

@@ -8,12 +8,12 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic.json_schema import models_json_schema
 
-from services.infer.http_input import BODY_MODELS, JSON, MULTIPART
-from services.infer.middleware import BodyLimitMiddleware, MetricsMiddleware
-from services.infer.problems import install_problem_handlers
-from services.infer.routes import router
-from services.infer.service import InferenceService
-from shared.inference import Problem
+from fsnet.services.infer.http_input import BODY_MODELS, JSON, MULTIPART
+from fsnet.services.infer.middleware import BodyLimitMiddleware, MetricsMiddleware
+from fsnet.services.infer.problems import install_problem_handlers
+from fsnet.services.infer.routes import router
+from fsnet.services.infer.service import InferenceService
+from fsnet.shared.inference import Problem
 
 _COMPONENT = "#/components/schemas/{model}"
 #: How each multipart part is sent (OpenAPI's encoding: the file parts are raw bytes, not base64).

@@ -9,8 +9,8 @@ from typing import Annotated
 
 import typer
 
-from services.errors import fail, settings_or_exit
-from services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
+from fsnet.services.errors import fail, settings_or_exit
+from fsnet.services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
 
 # The heavy imports (torch, FastAPI, zenoh) happen inside the commands, so `fsnet --help` stays fast.
 
@@ -58,10 +58,10 @@ def serve(
                                                  "[FSNET_MAX_IMAGE_PIXELS; 4096x4096]")] = None,
 ) -> None:
     """Serve POST /estimate over HTTP and stream poses over zenoh. FSNET_API_KEY requires a bearer key."""
-    from services.infer.app import create_app
-    from services.infer.server import run_server
-    from services.infer.service import InferenceService
-    from services.infer.settings import InferSettings
+    from fsnet.services.infer.app import create_app
+    from fsnet.services.infer.server import run_server
+    from fsnet.services.infer.service import InferenceService
+    from fsnet.services.infer.settings import InferSettings
 
     settings = settings_or_exit(
         InferSettings, checkpoint=checkpoint, host=host, port=port, subscribe=subscribe, max_batch=max_batch,
@@ -96,10 +96,10 @@ def watch(
     from rich.console import Console
     from rich.live import Live
 
-    from services.infer.watch import render_poses
-    from shared.inference import PoseTable
-    from shared.messages import decode_pose_estimate
-    from shared.transport import DecodingSubscriber, ZenohSettings, open_session
+    from fsnet.services.infer.watch import render_poses
+    from fsnet.shared.inference import PoseTable
+    from fsnet.shared.messages import decode_pose_estimate
+    from fsnet.shared.transport import DecodingSubscriber, ZenohSettings, open_session
 
     settings = settings_or_exit(ZenohSettings, **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
     table = PoseTable()
@@ -128,13 +128,13 @@ def bench_serve(
     """Latency of 1- and 5-object requests one at a time, and throughput with concurrent clients."""
     import logging
 
-    from tools.bench.report import write_json
-    from tools.bench.serve import run_serve_bench
+    from fsnet.tools.bench.report import write_json
+    from fsnet.tools.bench.serve import run_serve_bench
 
     logging.getLogger("httpx").setLevel(logging.WARNING)  # a line per request would bury the figures
     command = None
     if url is None:
-        command = [sys.executable, "-m", "services", "serve", "--no-watch"]
+        command = [sys.executable, "-m", "fsnet.services", "serve", "--no-watch"]
         command += ["--checkpoint", str(checkpoint)] if checkpoint is not None else []
     try:
         f = run_serve_bench(server_command=command, url=url, requests=requests, clients=clients)
@@ -164,11 +164,11 @@ def bench_hostile(
     """Honest clients beside poisoning requests, then beside half-open connections (docs/inference.md)."""
     import logging
 
-    from tools.bench.hostile import run_hostile_bench
-    from tools.bench.report import write_json
+    from fsnet.tools.bench.hostile import run_hostile_bench
+    from fsnet.tools.bench.report import write_json
 
     logging.getLogger("httpx").setLevel(logging.WARNING)
-    command = [sys.executable, "-m", "services", "serve", "--no-watch", "--http-header-timeout-s",
+    command = [sys.executable, "-m", "fsnet.services", "serve", "--no-watch", "--http-header-timeout-s",
                str(header_timeout_s), *(["--checkpoint", str(checkpoint)] if checkpoint is not None else [])]
     try:
         f = run_hostile_bench(command, seconds, clients, poison_rps, half_open, header_timeout_s)

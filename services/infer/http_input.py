@@ -9,8 +9,8 @@ from fastapi import Request
 from pydantic import Field
 from starlette.datastructures import UploadFile
 
-from services.infer.settings import InferSettings
-from shared.inference import (
+from fsnet.services.infer.settings import InferSettings
+from fsnet.shared.inference import (
     DecodedFrame,
     InvalidInput,
     UnsupportedMediaType,
@@ -19,8 +19,8 @@ from shared.inference import (
     parse_estimate_meta,
     parse_estimate_request,
 )
-from shared.messages import EstimateMeta, EstimateRequest
-from shared.messages.common import Message
+from fsnet.shared.messages import EstimateMeta, EstimateRequest
+from fsnet.shared.messages.common import Message
 
 JSON = "application/json"
 MULTIPART = "multipart/form-data"

@@ -8,7 +8,7 @@ import time
 from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from shared.inference import InferenceMetrics, PayloadTooLarge
+from fsnet.shared.inference import InferenceMetrics, PayloadTooLarge
 
 log = logging.getLogger(__name__)
 

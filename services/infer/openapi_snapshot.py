@@ -3,7 +3,7 @@
 A change to a message, a route or a problem changes the HTTP contract; the snapshot makes that change
 visible in review, and tests/services/test_openapi_snapshot.py fails until it is regenerated::
 
-    python -m services.infer.openapi_snapshot [PATH]   # PATH defaults to docs/schemas/openapi.json
+    python -m fsnet.services.infer.openapi_snapshot [PATH]   # PATH defaults to docs/schemas/openapi.json
 """
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from services.infer.app import create_app
-from services.infer.service import InferenceService
-from services.infer.settings import InferSettings
+from fsnet.services.infer.app import create_app
+from fsnet.services.infer.service import InferenceService
+from fsnet.services.infer.settings import InferSettings
 
 SNAPSHOT = Path(__file__).resolve().parents[2] / "docs" / "schemas" / "openapi.json"
-REGENERATE = "python -m services.infer.openapi_snapshot"
+REGENERATE = "python -m fsnet.services.infer.openapi_snapshot"
 
 
 def live_openapi() -> dict[str, Any]:

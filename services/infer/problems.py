@@ -9,7 +9,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from shared.inference import PROBLEM_JSON, InferenceError, InvalidInput, NotReady, Unauthorized
+from fsnet.shared.inference import PROBLEM_JSON, InferenceError, InvalidInput, NotReady, Unauthorized
 
 log = logging.getLogger(__name__)
 

@@ -9,13 +9,13 @@ from fastapi import APIRouter, Depends, Request, Response
 from fastapi.responses import JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from services.infer.http_input import JSON, read_estimate_input
-from services.infer.problems import problem_responses
-from services.infer.schemas import LiveResponse, LoadStatus, ModelMetadata, ReadyResponse, TensorSpec
-from services.infer.service import InferenceService
-from shared.inference import NotReady, Unauthorized
-from shared.messages import PoseEstimate
-from shared.security.api_key import api_key_matches
+from fsnet.services.infer.http_input import JSON, read_estimate_input
+from fsnet.services.infer.problems import problem_responses
+from fsnet.services.infer.schemas import LiveResponse, LoadStatus, ModelMetadata, ReadyResponse, TensorSpec
+from fsnet.services.infer.service import InferenceService
+from fsnet.shared.inference import NotReady, Unauthorized
+from fsnet.shared.messages import PoseEstimate
+from fsnet.shared.security.api_key import api_key_matches
 
 
 def get_service(request: Request) -> InferenceService:

@@ -7,8 +7,8 @@ from functools import partial
 import uvicorn
 from fastapi import FastAPI
 
-from services.infer.settings import InferSettings
-from shared.inference.http_server import TimedH11Protocol
+from fsnet.services.infer.settings import InferSettings
+from fsnet.shared.inference.http_server import TimedH11Protocol
 
 
 def server_config(app: FastAPI, settings: InferSettings, log_level: str = "info") -> uvicorn.Config:

@@ -10,8 +10,8 @@ from pathlib import Path
 import torch
 import zenoh
 
-from services.infer.settings import InferSettings
-from shared.inference import (
+from fsnet.services.infer.settings import InferSettings
+from fsnet.shared.inference import (
     AnnouncementReloader,
     CheckpointWatcher,
     CropFn,
@@ -27,8 +27,8 @@ from shared.inference import (
     fsnet_factory,
     resolve_checkpoint,
 )
-from shared.inference.crop import training_crop
-from shared.transport import open_session
+from fsnet.shared.inference.crop import training_crop
+from fsnet.shared.transport import open_session
 
 log = logging.getLogger(__name__)
 

@@ -6,11 +6,11 @@ from pathlib import Path
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 
-from shared.inference.default_model import DefaultModelSettings
-from shared.messages.common import MAX_IMAGE_SIDE, MAX_OBJECTS
-from shared.messages.keys import MODELS_ALL, check_key_chunk, models_key
-from shared.security import VerifyKey
-from shared.transport import ZenohSettings
+from fsnet.shared.inference.default_model import DefaultModelSettings
+from fsnet.shared.messages.common import MAX_IMAGE_SIDE, MAX_OBJECTS
+from fsnet.shared.messages.keys import MODELS_ALL, check_key_chunk, models_key
+from fsnet.shared.security import VerifyKey
+from fsnet.shared.transport import ZenohSettings
 
 
 class InferSettings(ZenohSettings, DefaultModelSettings):

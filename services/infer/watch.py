@@ -1,11 +1,11 @@
-"""The rich table that ``fsnet watch`` redraws from a :class:`~shared.inference.PoseTable`."""
+"""The rich table that ``fsnet watch`` redraws from a :class:`~fsnet.shared.inference.PoseTable`."""
 
 from __future__ import annotations
 
 from rich.table import Table
 
-from shared.inference import PoseTable
-from shared.inference.watch import COLUMNS
+from fsnet.shared.inference import PoseTable
+from fsnet.shared.inference.watch import COLUMNS
 
 
 def render_poses(poses: PoseTable) -> Table:

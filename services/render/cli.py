@@ -10,8 +10,8 @@ from typing import Annotated, Any
 
 import typer
 
-from services.errors import fail, settings_or_exit
-from services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
+from fsnet.services.errors import fail, settings_or_exit
+from fsnet.services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
 
 # --- flags shared by render and dataset (defaults live in services/render/settings.py) ---
 SeedOpt = Annotated[int | None, typer.Option(help="master seed [default: 0]")]
@@ -60,9 +60,9 @@ def render(
     zenoh_listen: ZenohListenOpt = None,
 ) -> None:
     """Stream rendered RGB-D frames with exact labels on fsnet/frames/<source> over zenoh."""
-    from services.render.service import run_render
-    from services.render.settings import RenderSettings
-    from shared.pipeline.signals import stop_event_on_signals
+    from fsnet.services.render.service import run_render
+    from fsnet.services.render.settings import RenderSettings
+    from fsnet.shared.pipeline.signals import stop_event_on_signals
 
     settings = settings_or_exit(
         RenderSettings, source=source, worker=worker, fps=fps, frames=frames, views_per_scene=views_per_scene,
@@ -91,8 +91,8 @@ def dataset(
     """Write (or resume) a BOP-format dataset of rendered frames, with fsnet sidecars."""
     from tqdm import tqdm
 
-    from services.render.service import run_dataset
-    from services.render.settings import DatasetSettings
+    from fsnet.services.render.service import run_dataset
+    from fsnet.services.render.settings import DatasetSettings
 
     settings = settings_or_exit(
         DatasetSettings, out=out, scenes=scenes, frames_per_scene=frames_per_scene,
@@ -121,8 +121,8 @@ def bench_render(
         "--json", help="also write the figures to PATH as flat JSON")] = None,
 ) -> None:
     """Service render path vs a bare pyrender loop over the same scenes (3-5 objects each)."""
-    from tools.bench.render import run_render_bench
-    from tools.bench.report import write_json
+    from fsnet.tools.bench.render import run_render_bench
+    from fsnet.tools.bench.report import write_json
 
     figures = run_render_bench(frames=frames, views_per_scene=views_per_scene, width=width, height=height)
     typer.echo(f"{width}x{height}, {frames} frames, 3-5 objects, {views_per_scene} views per scene")

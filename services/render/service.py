@@ -6,12 +6,12 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
-from services.render.settings import DatasetSettings, RenderSettings, SceneSettings
-from shared.bop.dataset import DatasetReport, write_dataset
-from shared.bop.files import write_png_atomic
-from shared.bop.reader import BopReader
-from shared.bop.writer import BopWriter
-from shared.render import (
+from fsnet.services.render.settings import DatasetSettings, RenderSettings, SceneSettings
+from fsnet.shared.bop.dataset import DatasetReport, write_dataset
+from fsnet.shared.bop.files import write_png_atomic
+from fsnet.shared.bop.reader import BopReader
+from fsnet.shared.bop.writer import BopWriter
+from fsnet.shared.render import (
     FrameRenderer,
     FrameSeeds,
     PyrenderBackend,
@@ -20,8 +20,8 @@ from shared.render import (
     contact_sheet,
     stream_frames,
 )
-from shared.shapes import ShapeSource
-from shared.transport import open_session
+from fsnet.shared.shapes import ShapeSource
+from fsnet.shared.transport import open_session
 
 CONTACT_SHEET_FRAMES = 8
 

@@ -8,13 +8,13 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import NoDecode
 
-from shared.bop.writer import check_folder
-from shared.categories import Category, parse_categories
-from shared.messages import REAL275_INTRINSICS, Intrinsics
-from shared.messages.keys import check_key_chunk
-from shared.render import DepthNoiseConfig, SceneConfig, check_render_intrinsics, scaled_intrinsics
-from shared.settings import FsnetSettings
-from shared.transport.settings import ZenohSettings
+from fsnet.shared.bop.writer import check_folder
+from fsnet.shared.categories import Category, parse_categories
+from fsnet.shared.messages import REAL275_INTRINSICS, Intrinsics
+from fsnet.shared.messages.keys import check_key_chunk
+from fsnet.shared.render import DepthNoiseConfig, SceneConfig, check_render_intrinsics, scaled_intrinsics
+from fsnet.shared.settings import FsnetSettings
+from fsnet.shared.transport.settings import ZenohSettings
 
 
 class SceneSettings(FsnetSettings):

@@ -9,11 +9,11 @@ import time
 
 import zenoh
 
-from shared.messages.keys import model_weights_key, models_key
-from shared.messages.model import ModelAnnouncement, encode_model_announcement
-from shared.security import SigningKey, sign_announcement
-from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS, SavedCheckpoint
-from shared.transport.qos import MODELS_QOS, declare_publisher
+from fsnet.shared.messages.keys import model_weights_key, models_key
+from fsnet.shared.messages.model import ModelAnnouncement, encode_model_announcement
+from fsnet.shared.security import SigningKey, sign_announcement
+from fsnet.shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS, SavedCheckpoint
+from fsnet.shared.transport.qos import MODELS_QOS, declare_publisher
 
 log = logging.getLogger(__name__)
 

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from services.errors import fail, settings_or_exit
-from services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
+from fsnet.services.errors import fail, settings_or_exit
+from fsnet.services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
 
 
 def train(
@@ -40,10 +40,10 @@ def train(
     zenoh_listen: ZenohListenOpt = None,
 ) -> None:
     """Train FS-Net on frames from zenoh (--subscribe) and/or BOP datasets (--data), on CUDA or the CPU."""
-    from services.train.service import TrainingInputError, run_training
-    from services.train.settings import TrainSettings
-    from shared.model.checkpoint import ModelCheckpointError
-    from shared.train.loop import RunExistsError
+    from fsnet.services.train.service import TrainingInputError, run_training
+    from fsnet.services.train.settings import TrainSettings
+    from fsnet.shared.model.checkpoint import ModelCheckpointError
+    from fsnet.shared.train.loop import RunExistsError
 
     settings = settings_or_exit(
         TrainSettings, preset=preset, out=out, data=data or None, val_data=val_data, subscribe=subscribe, steps=steps,

@@ -9,24 +9,24 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from services.train.announce import ModelAnnouncer
-from services.train.settings import TrainSettings
-from shared.bop.reader import read_bop_frames
-from shared.data.box_jitter import BoxJitterConfig
-from shared.data.replay import ReplayBuffer
-from shared.data.samples import SampleConfig, samples_from_frame
-from shared.messages.frame import Frame, decode_frame
-from shared.model.config import FSNetConfig
-from shared.model.presets import preset_config
-from shared.pipeline.signals import stop_event_on_signals
-from shared.train.config import TrainConfig
-from shared.train.distributed import init_distributed, shutdown_distributed
-from shared.train.loop import Trainer, TrainResult, check_new_run
-from shared.train.presets import preset_train_defaults
-from shared.train.sources import BatchSource, without_rgb
-from shared.train.validation import Validator
-from shared.transport.session import open_session
-from shared.transport.subscribers import DecodingSubscriber
+from fsnet.services.train.announce import ModelAnnouncer
+from fsnet.services.train.settings import TrainSettings
+from fsnet.shared.bop.reader import read_bop_frames
+from fsnet.shared.data.box_jitter import BoxJitterConfig
+from fsnet.shared.data.replay import ReplayBuffer
+from fsnet.shared.data.samples import SampleConfig, samples_from_frame
+from fsnet.shared.messages.frame import Frame, decode_frame
+from fsnet.shared.model.config import FSNetConfig
+from fsnet.shared.model.presets import preset_config
+from fsnet.shared.pipeline.signals import stop_event_on_signals
+from fsnet.shared.train.config import TrainConfig
+from fsnet.shared.train.distributed import init_distributed, shutdown_distributed
+from fsnet.shared.train.loop import Trainer, TrainResult, check_new_run
+from fsnet.shared.train.presets import preset_train_defaults
+from fsnet.shared.train.sources import BatchSource, without_rgb
+from fsnet.shared.train.validation import Validator
+from fsnet.shared.transport.session import open_session
+from fsnet.shared.transport.subscribers import DecodingSubscriber
 
 log = logging.getLogger(__name__)
 

@@ -8,9 +8,9 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import NoDecode
 
-from shared.messages.keys import check_key_chunk
-from shared.security import SigningKey
-from shared.transport.settings import ZenohSettings
+from fsnet.shared.messages.keys import check_key_chunk
+from fsnet.shared.security import SigningKey
+from fsnet.shared.transport.settings import ZenohSettings
 
 
 class TrainSettings(ZenohSettings):

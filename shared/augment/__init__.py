@@ -3,17 +3,17 @@
 See docs/data-pipeline.md for the equations and shared/augment/pipeline.py for the order.
 """
 
-from shared.augment.cage import (
+from fsnet.shared.augment.cage import (
     CageDeformation,
     DeformConfig,
     apply_cage_deformation,
     sample_cage_deformations,
 )
-from shared.augment.cage_rules import DEFAULT_CAGE_RULES, CageRule, CageRuleTables, rule_tables
-from shared.augment.frames import points_cam_to_obj, points_obj_to_cam
-from shared.augment.pipeline import REQUIRED_KEYS, AugmentConfig, BatchAugmenter
-from shared.augment.point_jitter import PointJitterConfig, jitter_points
-from shared.augment.rigid import (
+from fsnet.shared.augment.cage_rules import DEFAULT_CAGE_RULES, CageRule, CageRuleTables, rule_tables
+from fsnet.shared.augment.frames import points_cam_to_obj, points_obj_to_cam
+from fsnet.shared.augment.pipeline import REQUIRED_KEYS, AugmentConfig, BatchAugmenter
+from fsnet.shared.augment.point_jitter import PointJitterConfig, jitter_points
+from fsnet.shared.augment.rigid import (
     RigidPerturbConfig,
     apply_rigid_perturbation,
     axis_angle_to_matrix,

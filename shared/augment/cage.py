@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 
 import torch
 
-from shared.augment.cage_rules import DEFAULT_CAGE_RULES, CageRule, CageRuleTables, missing_rules, rule_tables
-from shared.augment.frames import points_cam_to_obj, points_obj_to_cam
-from shared.config import Config, bounded
+from fsnet.shared.augment.cage_rules import DEFAULT_CAGE_RULES, CageRule, CageRuleTables, missing_rules, rule_tables
+from fsnet.shared.augment.frames import points_cam_to_obj, points_obj_to_cam
+from fsnet.shared.config import Config, bounded
 
 _N_DRAWS = 15  # 3 scales, 6 face moves, 3 mid-plane moves, taper end and factor, apply
 

@@ -28,8 +28,8 @@ from types import MappingProxyType
 
 import torch
 
-from shared.categories import CATEGORY_SPECS, check_category
-from shared.config import Config, bounded
+from fsnet.shared.categories import CATEGORY_SPECS, check_category
+from fsnet.shared.config import Config, bounded
 
 Range = tuple[float, float]
 
@@ -123,7 +123,7 @@ def missing_rules(rules: Mapping[str, CageRule]) -> list[str]:
 
 
 def rule_tables(rules: Mapping[str, CageRule], device: torch.device, dtype: torch.dtype) -> CageRuleTables:
-    """Tensors of the rules, rows in category index order (``shared.categories.CATEGORY_SPECS``)."""
+    """Tensors of the rules, rows in category index order (``fsnet.shared.categories.CATEGORY_SPECS``)."""
     missing = missing_rules(rules)
     if missing:
         raise ValueError(f"cage rules lack categories {missing}")

@@ -17,11 +17,11 @@ from dataclasses import dataclass, field
 
 import torch
 
-from shared.augment.cage import DeformConfig, apply_cage_deformation, sample_cage_deformations
-from shared.augment.cage_rules import CageRuleTables, rule_tables
-from shared.augment.point_jitter import PointJitterConfig, jitter_points
-from shared.augment.rigid import RigidPerturbConfig, apply_rigid_perturbation, sample_rigid_perturbations
-from shared.config import Config
+from fsnet.shared.augment.cage import DeformConfig, apply_cage_deformation, sample_cage_deformations
+from fsnet.shared.augment.cage_rules import CageRuleTables, rule_tables
+from fsnet.shared.augment.point_jitter import PointJitterConfig, jitter_points
+from fsnet.shared.augment.rigid import RigidPerturbConfig, apply_rigid_perturbation, sample_rigid_perturbations
+from fsnet.shared.config import Config
 
 REQUIRED_KEYS = ("points", "seg", "category", "rotation", "translation_m", "size_m")
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import torch
 
-from shared.config import Config, bounded
+from fsnet.shared.config import Config, bounded
 
 
 @dataclass(frozen=True)

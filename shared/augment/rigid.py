@@ -21,7 +21,7 @@ from typing import Literal
 
 import torch
 
-from shared.config import Config, bounded
+from fsnet.shared.config import Config, bounded
 
 
 @dataclass(frozen=True)

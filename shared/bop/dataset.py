@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from shared.bop.writer import BopWriter
-from shared.render.frames import FrameRenderer
+from fsnet.shared.bop.writer import BopWriter
+from fsnet.shared.render.frames import FrameRenderer
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """File I/O of BOP datasets: atomic writes, JSON in BOP's style, 8- and 16-bit PNGs.
 
-Every write is :func:`shared.files.write_atomic`, so a reader (or a resumed run) never sees a
+Every write is :func:`fsnet.shared.files.write_atomic`, so a reader (or a resumed run) never sees a
 half-written file. PNGs skip its fsyncs: a dataset has thousands, and at ~6 ms each (ext4) they
 would cost about a third of the renderer's throughput; a power cut can therefore leave an image
 empty, a kill cannot.
@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from shared.files import write_atomic
+from fsnet.shared.files import write_atomic
 
 #: zlib level of written PNGs: 1 is ~4x faster than PIL's default 6 and ~15% larger.
 PNG_COMPRESS_LEVEL = 1

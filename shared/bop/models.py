@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from shared.categories import SYMMETRIC_ABOUT_Y
-from shared.shapes.base import ObjectShape
+from fsnet.shared.categories import SYMMETRIC_ABOUT_Y
+from fsnet.shared.shapes.base import ObjectShape
 
 _MM = 1000.0
 

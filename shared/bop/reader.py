@@ -1,4 +1,4 @@
-"""Reading BOP datasets, ours or public, as :class:`shared.messages.Frame` messages.
+"""Reading BOP datasets, ours or public, as :class:`fsnet.shared.messages.Frame` messages.
 
 CONVENTIONS
 - Output frames follow docs/conventions.md: metres, OpenCV camera, poses ``T_cam_from_obj``
@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from shared.bop import layout
-from shared.bop.files import read_image, read_json
-from shared.categories import Category, check_category
-from shared.geometry.boxes import bbox_xyxy_from_mask
-from shared.messages import Frame, FrameMeta, Intrinsics, ObjectAnnotation, make_frame
+from fsnet.shared.bop import layout
+from fsnet.shared.bop.files import read_image, read_json
+from fsnet.shared.categories import Category, check_category
+from fsnet.shared.geometry.boxes import bbox_xyxy_from_mask
+from fsnet.shared.messages import Frame, FrameMeta, Intrinsics, ObjectAnnotation, make_frame
 
 _MM = 1000.0
 

@@ -29,15 +29,15 @@ from typing import Any
 
 import numpy as np
 
-import shared
-from shared.bop import layout
-from shared.bop.files import read_json, write_bop_json, write_png_atomic
-from shared.bop.models import model_info, model_ply_bytes
-from shared.files import write_atomic, write_json_atomic
-from shared.messages import Intrinsics
-from shared.render.frames import RenderedView
-from shared.render.scene import Scene
-from shared.shapes.base import ObjectShape
+import fsnet.shared
+from fsnet.shared.bop import layout
+from fsnet.shared.bop.files import read_json, write_bop_json, write_png_atomic
+from fsnet.shared.bop.models import model_info, model_ply_bytes
+from fsnet.shared.files import write_atomic, write_json_atomic
+from fsnet.shared.messages import Intrinsics
+from fsnet.shared.render.frames import RenderedView
+from fsnet.shared.render.scene import Scene
+from fsnet.shared.shapes.base import ObjectShape
 
 _MM = 1000.0
 _EMPTY_BOX = [-1, -1, -1, -1]
@@ -74,7 +74,7 @@ def claim_folder(root: Path) -> None:
     check_folder(root)
     if not (root / DATASET_MARKER).is_file():
         root.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(root / DATASET_MARKER, {"written_by": "fsnet", "version": shared.__version__})
+        write_json_atomic(root / DATASET_MARKER, {"written_by": "fsnet", "version": fsnet.shared.__version__})
 
 
 def _written_before_the_marker(root: Path) -> bool:

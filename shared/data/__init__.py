@@ -3,9 +3,9 @@
 See docs/data-pipeline.md for every step with its parameters and equations.
 """
 
-from shared.data.box_jitter import BoxJitterConfig, jitter_bbox
-from shared.data.collate import BATCH_KEYS, collate
-from shared.data.crop import (
+from fsnet.shared.data.box_jitter import BoxJitterConfig, jitter_bbox
+from fsnet.shared.data.collate import BATCH_KEYS, collate
+from fsnet.shared.data.crop import (
     CropConfig,
     ObjectPoints,
     WindowedPoints,
@@ -14,10 +14,10 @@ from shared.data.crop import (
     window_radius_m,
     windowed_points,
 )
-from shared.data.prefetch import BatchPrefetcher
-from shared.data.relabel import box_labels, mask_labels
-from shared.data.replay import EmptyReplayBufferError, ReplayBuffer, ReplayStarvedError, ReplayStats
-from shared.data.samples import (
+from fsnet.shared.data.prefetch import BatchPrefetcher
+from fsnet.shared.data.relabel import box_labels, mask_labels
+from fsnet.shared.data.replay import EmptyReplayBufferError, ReplayBuffer, ReplayStarvedError, ReplayStats
+from fsnet.shared.data.samples import (
     ObjectSample,
     SampleConfig,
     eligibility,
@@ -25,7 +25,7 @@ from shared.data.samples import (
     object_sample,
     samples_from_frame,
 )
-from shared.data.skips import SkipReason
+from fsnet.shared.data.skips import SkipReason
 
 __all__ = [
     "BATCH_KEYS", "BatchPrefetcher", "BoxJitterConfig", "CropConfig", "EmptyReplayBufferError",

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.config import Config, bounded
+from fsnet.shared.config import Config, bounded
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ Batch keys (B objects, N points each), all on the CPU; the trainer moves them to
 key               shape       dtype    meaning
 ================  ==========  =======  ==========================================================
 points            (B, N, 3)   float32  camera-frame points, metres, NOT centred
-category          (B,)        int64    index into ``shared.categories.CATEGORIES``
+category          (B,)        int64    index into ``fsnet.shared.categories.CATEGORIES``
 seg               (B, N)      int64    1 object / 0 background
 rotation          (B, 3, 3)   float32  ``R_cam_from_obj``
 translation_m     (B, 3)      float32  ``t_cam_from_obj`` (box centre), metres
@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from shared.data.samples import ObjectSample
+from fsnet.shared.data.samples import ObjectSample
 
 BATCH_KEYS = ("points", "category", "seg", "rotation", "translation_m", "size_m", "symmetric",
               "instance_id", "visible_fraction", "n_valid")

@@ -23,10 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.categories import mean_size_m
-from shared.config import Config, bounded
-from shared.data.skips import SkipReason
-from shared.geometry import backproject_pixels, bbox_pixel_slices
+from fsnet.shared.categories import mean_size_m
+from fsnet.shared.config import Config, bounded
+from fsnet.shared.data.skips import SkipReason
+from fsnet.shared.geometry import backproject_pixels, bbox_pixel_slices
 
 
 @dataclass(frozen=True)

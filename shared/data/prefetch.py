@@ -14,8 +14,8 @@ import threading
 import numpy as np
 import torch
 
-from shared.data.collate import collate
-from shared.data.replay import ReplayBuffer
+from fsnet.shared.data.collate import collate
+from fsnet.shared.data.replay import ReplayBuffer
 
 
 class BatchPrefetcher:

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.data.samples import ObjectSample, SampleConfig, eligible_objects, object_sample
-from shared.data.skips import SkipReason
-from shared.messages.frame import Frame
+from fsnet.shared.data.samples import ObjectSample, SampleConfig, eligible_objects, object_sample
+from fsnet.shared.data.skips import SkipReason
+from fsnet.shared.messages.frame import Frame
 
 #: Turns (frame, index into ``frame.meta.objects``, rng) into a sample or a skip reason.
 Extractor = Callable[[Frame, int, np.random.Generator], ObjectSample | SkipReason]
@@ -95,7 +95,7 @@ class ReplayBuffer:
     Args:
         capacity_frames: most frames kept; the oldest is dropped when a new one arrives.
         config: sample parameters for the default extractor and the eligibility check in ``add``.
-        extract: how a sample is made; default :func:`shared.data.samples.object_sample`.
+        extract: how a sample is made; default :func:`fsnet.shared.data.samples.object_sample`.
     """
 
     def __init__(self, capacity_frames: int, config: SampleConfig | None = None, *,

@@ -20,13 +20,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shared.categories import Category, category_index, is_symmetric
-from shared.config import Config, bounded
-from shared.data.box_jitter import BoxJitterConfig, jitter_bbox
-from shared.data.crop import CropConfig, crop_object
-from shared.data.relabel import box_labels
-from shared.data.skips import SkipReason
-from shared.messages.frame import Frame, FrameMeta, ObjectAnnotation
+from fsnet.shared.categories import Category, category_index, is_symmetric
+from fsnet.shared.config import Config, bounded
+from fsnet.shared.data.box_jitter import BoxJitterConfig, jitter_bbox
+from fsnet.shared.data.crop import CropConfig, crop_object
+from fsnet.shared.data.relabel import box_labels
+from fsnet.shared.data.skips import SkipReason
+from fsnet.shared.messages.frame import Frame, FrameMeta, ObjectAnnotation
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,7 @@ class SampleConfig(Config):
 
 @dataclass(frozen=True, eq=False)
 class ObjectSample:
-    """One object's training input and labels (NumPy). :func:`shared.data.collate` batches them.
+    """One object's training input and labels (NumPy). :func:`fsnet.shared.data.collate` batches them.
 
     Attributes:
         points_cam_m: (N, 3) float32 camera-frame points, metres, not centred.
@@ -86,7 +86,7 @@ class ObjectSample:
 
     @property
     def category_index(self) -> int:
-        """Index of the category in ``shared.categories.CATEGORIES``."""
+        """Index of the category in ``fsnet.shared.categories.CATEGORIES``."""
         return category_index(self.category)
 
 

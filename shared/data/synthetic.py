@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.categories import CATEGORIES, Category, category_spec, mean_size_m
-from shared.geometry import bbox_xyxy_from_mask, pixel_grid
-from shared.messages.common import Intrinsics
-from shared.messages.frame import Frame, FrameMeta, ObjectAnnotation, make_frame
+from fsnet.shared.categories import CATEGORIES, Category, category_spec, mean_size_m
+from fsnet.shared.geometry import bbox_xyxy_from_mask, pixel_grid
+from fsnet.shared.messages.common import Intrinsics
+from fsnet.shared.messages.frame import Frame, FrameMeta, ObjectAnnotation, make_frame
 
 
 @dataclass(frozen=True)

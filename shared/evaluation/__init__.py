@@ -9,9 +9,9 @@ See docs/evaluation.md for every definition. The entry points:
 - :func:`box_iou_3d`, :func:`symmetric_box_iou_3d`, :func:`nocs_legacy_iou`: the IoUs.
 """
 
-from shared.evaluation.accumulator import PoseEvaluator
-from shared.evaluation.box_iou import box_intersection_volume_m3, box_iou_3d
-from shared.evaluation.errors import (
+from fsnet.shared.evaluation.accumulator import PoseEvaluator
+from fsnet.shared.evaluation.box_iou import box_intersection_volume_m3, box_iou_3d
+from fsnet.shared.evaluation.errors import (
     ObjectErrors,
     missing_errors,
     object_errors,
@@ -19,11 +19,11 @@ from shared.evaluation.errors import (
     size_errors,
     translation_error_cm,
 )
-from shared.evaluation.evaluate import add_frame, evaluate_frames
-from shared.evaluation.legacy_iou import camera_aabb_iou, nocs_legacy_iou
-from shared.evaluation.overlay import Overlay, OverlayObject, draw_overlay, overlay_from_frame
-from shared.evaluation.report import write_report
-from shared.evaluation.symmetric_iou import symmetric_box_iou_3d
+from fsnet.shared.evaluation.evaluate import add_frame, evaluate_frames
+from fsnet.shared.evaluation.legacy_iou import camera_aabb_iou, nocs_legacy_iou
+from fsnet.shared.evaluation.overlay import Overlay, OverlayObject, draw_overlay, overlay_from_frame
+from fsnet.shared.evaluation.report import write_report
+from fsnet.shared.evaluation.symmetric_iou import symmetric_box_iou_3d
 
 __all__ = [
     "ObjectErrors", "Overlay", "OverlayObject", "PoseEvaluator", "add_frame", "box_intersection_volume_m3",

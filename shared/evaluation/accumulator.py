@@ -16,12 +16,12 @@ import math
 
 import numpy as np
 
-from shared.categories import CATEGORIES
-from shared.evaluation.curves import accuracy, average_precision_curve, passes_above, passes_below
-from shared.evaluation.errors import ObjectErrors, missing_errors, object_errors
-from shared.evaluation.symmetric_iou import SWEEP_STEP_DEG
-from shared.messages.frame import ObjectAnnotation
-from shared.messages.pose import ObjectPose
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.evaluation.curves import accuracy, average_precision_curve, passes_above, passes_below
+from fsnet.shared.evaluation.errors import ObjectErrors, missing_errors, object_errors
+from fsnet.shared.evaluation.symmetric_iou import SWEEP_STEP_DEG
+from fsnet.shared.messages.frame import ObjectAnnotation
+from fsnet.shared.messages.pose import ObjectPose
 
 #: Version of the layout of :meth:`PoseEvaluator.summary` (and of metrics.json).
 SUMMARY_SCHEMA = "fsnet-eval/1"
@@ -136,7 +136,7 @@ class PoseEvaluator:
             size_pred_m: np.ndarray, rotation_gt: np.ndarray, translation_gt_m: np.ndarray,
             size_gt_m: np.ndarray, *, symmetric: bool | None = None, handle_visible: bool | None = None,
             score: float = 1.0, key: str | None = None) -> ObjectErrors:
-        """Add one prediction and its ground truth (arguments as :func:`shared.evaluation.errors.object_errors`)."""
+        """Add one prediction and its ground truth (arguments as :func:`~.errors.object_errors`)."""
         record = object_errors(category, rotation_pred, translation_pred_m, size_pred_m, rotation_gt,
                                translation_gt_m, size_gt_m, symmetric=symmetric, handle_visible=handle_visible,
                                score=score, key=key, sweep_step_deg=self.sweep_step_deg)

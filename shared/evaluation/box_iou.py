@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from shared.geometry.boxes import box_corners_obj
+from fsnet.shared.geometry.boxes import box_corners_obj
 
 _SIGNS = box_corners_obj(np.array([2.0, 2.0, 2.0]))  # (8, 3) corner signs, conventions order
 #: The 12 edges of a box as pairs of corner indices: corners that differ in exactly one sign.

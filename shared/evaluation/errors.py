@@ -5,7 +5,7 @@ CONVENTIONS
   camera frame, metres; sizes (3,) are the tight-box extents along the object X, Y, Z, metres
   (docs/conventions.md). Errors are reported in degrees and centimetres (``*_deg``, ``*_cm``).
 - Symmetric objects (bottle, bowl, can; a mug only when its handle is not visible,
-  :func:`shared.categories.is_symmetric`) are symmetric about their +Y axis: their rotation error
+  :func:`fsnet.shared.categories.is_symmetric`) are symmetric about their +Y axis: their rotation error
   is the angle between the Y axes and their IoU is the maximum over spins about Y.
 
 Definitions (docs/evaluation.md gives the equations):
@@ -27,11 +27,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from shared.categories import check_category, is_symmetric
-from shared.evaluation.box_iou import box_iou_3d
-from shared.evaluation.legacy_iou import camera_aabb_iou, nocs_legacy_iou
-from shared.evaluation.symmetric_iou import SWEEP_STEP_DEG, symmetric_box_iou_3d
-from shared.geometry.rotations import is_rotation_matrix, rotation_error_deg
+from fsnet.shared.categories import check_category, is_symmetric
+from fsnet.shared.evaluation.box_iou import box_iou_3d
+from fsnet.shared.evaluation.legacy_iou import camera_aabb_iou, nocs_legacy_iou
+from fsnet.shared.evaluation.symmetric_iou import SWEEP_STEP_DEG, symmetric_box_iou_3d
+from fsnet.shared.geometry.rotations import is_rotation_matrix, rotation_error_deg
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,7 @@ def object_errors(category: str, rotation_pred: np.ndarray, translation_pred_m: 
     """All errors of one prediction against its ground truth.
 
     Args:
-        category: one of :data:`shared.categories.CATEGORIES`.
+        category: one of :data:`fsnet.shared.categories.CATEGORIES`.
         rotation_pred, rotation_gt: (3, 3) proper rotations ``R_cam_from_obj``.
         translation_pred_m, translation_gt_m: (3,) box centres in the camera frame, metres.
         size_pred_m, size_gt_m: (3,) box extents in the object frame, metres; ground truth > 0.

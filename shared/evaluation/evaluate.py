@@ -16,12 +16,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from shared.evaluation.accumulator import PoseEvaluator
-from shared.evaluation.errors import ObjectErrors
-from shared.evaluation.overlay import Overlay, overlay_from_frame
-from shared.evaluation.report import write_report
-from shared.messages.frame import Frame
-from shared.messages.pose import PoseEstimate
+from fsnet.shared.evaluation.accumulator import PoseEvaluator
+from fsnet.shared.evaluation.errors import ObjectErrors
+from fsnet.shared.evaluation.overlay import Overlay, overlay_from_frame
+from fsnet.shared.evaluation.report import write_report
+from fsnet.shared.messages.frame import Frame
+from fsnet.shared.messages.pose import PoseEstimate
 
 
 def add_frame(evaluator: PoseEvaluator, frame: Frame, estimate: PoseEstimate) -> dict[int, ObjectErrors]:

@@ -36,8 +36,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.evaluation.symmetric_iou import y_rotation
-from shared.geometry.boxes import box_corners_cam
+from fsnet.shared.evaluation.symmetric_iou import y_rotation
+from fsnet.shared.geometry.boxes import box_corners_cam
 
 #: Number of spins of the prediction about Y in the NOCS code, over the full turn.
 NOCS_SYMMETRY_STEPS = 20

@@ -20,12 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from shared.evaluation.box_iou import BOX_EDGES
-from shared.evaluation.errors import ObjectErrors, object_symmetric
-from shared.geometry.boxes import box_corners_cam
-from shared.geometry.camera import project_points
-from shared.messages.frame import Frame
-from shared.messages.pose import ObjectPose
+from fsnet.shared.evaluation.box_iou import BOX_EDGES
+from fsnet.shared.evaluation.errors import ObjectErrors, object_symmetric
+from fsnet.shared.geometry.boxes import box_corners_cam
+from fsnet.shared.geometry.camera import project_points
+from fsnet.shared.messages.frame import Frame
+from fsnet.shared.messages.pose import ObjectPose
 
 NEAR_M = 1e-3
 GT_COLOUR = (255, 255, 255, 255)

@@ -14,7 +14,7 @@ from typing import BinaryIO, Literal
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from shared.categories import CATEGORIES
+from fsnet.shared.categories import CATEGORIES
 
 #: One fixed colour per category (tab10), so that a category looks the same in every report.
 CATEGORY_COLOURS = {c: f"C{i}" for i, c in enumerate(CATEGORIES)}

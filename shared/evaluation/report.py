@@ -5,9 +5,9 @@ Files written under ``out_dir`` (docs/evaluation.md describes each):
 - ``metrics.json``: the summary dict, as is (UTF-8, indented, no NaN).
 - ``metrics.md``: the markdown tables of shared/evaluation/table.py.
 - ``accuracy_curves.png``, ``ap_curves.png``: accuracy / AP vs IoU, rotation and translation threshold.
-- ``overlays/<name>.png``: one per :class:`shared.evaluation.overlay.Overlay`.
+- ``overlays/<name>.png``: one per :class:`fsnet.shared.evaluation.overlay.Overlay`.
 
-Every file is written with :func:`shared.files.write_atomic`, so that a report interrupted half
+Every file is written with :func:`fsnet.shared.files.write_atomic`, so that a report interrupted half
 way never leaves a truncated file under a final name.
 """
 
@@ -18,10 +18,10 @@ import json
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from shared.evaluation.overlay import Overlay, draw_overlay
-from shared.evaluation.plots import plot_curves
-from shared.evaluation.table import markdown_report
-from shared.files import write_atomic
+from fsnet.shared.evaluation.overlay import Overlay, draw_overlay
+from fsnet.shared.evaluation.plots import plot_curves
+from fsnet.shared.evaluation.table import markdown_report
+from fsnet.shared.files import write_atomic
 
 
 def _write(path: Path, data: bytes | str) -> Path:

@@ -17,15 +17,15 @@ from typing import Literal
 
 import numpy as np
 
-from shared.bop.reader import read_bop_frames
-from shared.data.box_jitter import BoxJitterConfig, jitter_bbox
-from shared.evaluation.evaluate import evaluate_frames
-from shared.inference import Estimator, InferenceMetrics, MicroBatcher, ModelRegistry, fsnet_factory
-from shared.inference.checkpoints import ModelLoadError, load_checkpoint_model, resolve_checkpoint
-from shared.inference.crop import training_crop
-from shared.inference.inputs import DecodedFrame, decode_frame_objects
-from shared.messages.frame import Frame
-from shared.messages.pose import PoseEstimate
+from fsnet.shared.bop.reader import read_bop_frames
+from fsnet.shared.data.box_jitter import BoxJitterConfig, jitter_bbox
+from fsnet.shared.evaluation.evaluate import evaluate_frames
+from fsnet.shared.inference import Estimator, InferenceMetrics, MicroBatcher, ModelRegistry, fsnet_factory
+from fsnet.shared.inference.checkpoints import ModelLoadError, load_checkpoint_model, resolve_checkpoint
+from fsnet.shared.inference.crop import training_crop
+from fsnet.shared.inference.inputs import DecodedFrame, decode_frame_objects
+from fsnet.shared.messages.frame import Frame
+from fsnet.shared.messages.pose import PoseEstimate
 
 BoxSource = Literal["gt", "jitter"]
 def resolve_model(checkpoint: str | Path) -> Path:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from shared.evaluation.box_iou import box_iou_3d
+from fsnet.shared.evaluation.box_iou import box_iou_3d
 
 #: Default grid step of the sweep, degrees.
 SWEEP_STEP_DEG = 2.0

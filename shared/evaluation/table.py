@@ -1,7 +1,7 @@
 """Markdown tables of an evaluation summary: per category and the mean, in the layout of the paper's tables.
 
 Accuracies and APs are printed in percent with one decimal; errors in degrees and centimetres.
-The input is the dict of :meth:`shared.evaluation.accumulator.PoseEvaluator.summary`.
+The input is the dict of :meth:`fsnet.shared.evaluation.accumulator.PoseEvaluator.summary`.
 """
 
 from __future__ import annotations

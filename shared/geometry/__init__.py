@@ -1,14 +1,14 @@
 """Geometry in the conventions of docs/conventions.md: rotations, cameras, rigid transforms, boxes."""
 
-from shared.geometry.boxes import bbox_pixel_slices, bbox_xyxy_from_mask, box_corners_cam, box_corners_obj
-from shared.geometry.camera import (
+from fsnet.shared.geometry.boxes import bbox_pixel_slices, bbox_xyxy_from_mask, box_corners_cam, box_corners_obj
+from fsnet.shared.geometry.camera import (
     backproject_pixels,
     depth_to_points,
     intrinsics_matrix,
     pixel_grid,
     project_points,
 )
-from shared.geometry.rotations import (
+from fsnet.shared.geometry.rotations import (
     axis_angle_to_matrix,
     euler_zyx_deg_to_matrix,
     geodesic_angle_deg,
@@ -25,7 +25,7 @@ from shared.geometry.rotations import (
     y_axis_angle_deg,
     yaw_pitch_roll_deg,
 )
-from shared.geometry.transforms import invert_transform, make_transform, transform_points
+from fsnet.shared.geometry.transforms import invert_transform, make_transform, transform_points
 
 __all__ = [
     "axis_angle_to_matrix", "backproject_pixels", "bbox_pixel_slices", "bbox_xyxy_from_mask",

@@ -3,14 +3,14 @@
 The service in services/infer/ only wires these to HTTP routes and a zenoh session.
 """
 
-from shared.inference.batcher import BatchOutput, MicroBatcher
-from shared.inference.checkpoints import (
+from fsnet.shared.inference.batcher import BatchOutput, MicroBatcher
+from fsnet.shared.inference.checkpoints import (
     ModelLoadError,
     default_checkpoint,
     load_checkpoint_model,
     resolve_checkpoint,
 )
-from shared.inference.errors import (
+from fsnet.shared.inference.errors import (
     PROBLEM_JSON,
     BadInput,
     DeadlineExceeded,
@@ -24,8 +24,8 @@ from shared.inference.errors import (
     Unauthorized,
     UnsupportedMediaType,
 )
-from shared.inference.estimator import CropFn, Estimator
-from shared.inference.inputs import (
+from fsnet.shared.inference.estimator import CropFn, Estimator
+from fsnet.shared.inference.inputs import (
     DecodedFrame,
     decode_frame_objects,
     decode_multipart,
@@ -33,8 +33,8 @@ from shared.inference.inputs import (
     parse_estimate_meta,
     parse_estimate_request,
 )
-from shared.inference.metrics import InferenceMetrics
-from shared.inference.model import (
+from fsnet.shared.inference.metrics import InferenceMetrics
+from fsnet.shared.inference.model import (
     ModelFactory,
     ModelIdentity,
     ModelInfo,
@@ -43,12 +43,12 @@ from shared.inference.model import (
     TorchPoseModel,
     fsnet_factory,
 )
-from shared.inference.publish import PosePublisher
-from shared.inference.queryable import EstimateQueryable
-from shared.inference.registry import LoadEvent, ModelRegistry
-from shared.inference.reload import AnnouncementReloader, CheckpointWatcher, fetch_announced_model
-from shared.inference.stream import FrameStream
-from shared.inference.watch import PoseTable
+from fsnet.shared.inference.publish import PosePublisher
+from fsnet.shared.inference.queryable import EstimateQueryable
+from fsnet.shared.inference.registry import LoadEvent, ModelRegistry
+from fsnet.shared.inference.reload import AnnouncementReloader, CheckpointWatcher, fetch_announced_model
+from fsnet.shared.inference.stream import FrameStream
+from fsnet.shared.inference.watch import PoseTable
 
 __all__ = [
     "PROBLEM_JSON", "AnnouncementReloader", "BadInput", "BatchOutput", "CheckpointWatcher", "CropFn",

@@ -35,10 +35,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from shared.inference.errors import DeadlineExceeded, InferenceFailed, InvalidInput, NotReady, Overloaded
-from shared.inference.metrics import InferenceMetrics
-from shared.inference.model import ModelInfo, PoseModel, Prediction, check_prediction
-from shared.inference.registry import ModelRegistry
+from fsnet.shared.inference.errors import DeadlineExceeded, InferenceFailed, InvalidInput, NotReady, Overloaded
+from fsnet.shared.inference.metrics import InferenceMetrics
+from fsnet.shared.inference.model import ModelInfo, PoseModel, Prediction, check_prediction
+from fsnet.shared.inference.registry import ModelRegistry
 
 log = logging.getLogger(__name__)
 

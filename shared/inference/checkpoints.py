@@ -24,11 +24,11 @@ from typing import Any
 from safetensors import SafetensorError
 from safetensors.torch import load as load_safetensors
 
-from shared.config import from_dict
-from shared.data import CropConfig
-from shared.inference.model import ModelFactory, ModelIdentity, PoseModel
-from shared.messages.model import MAX_WEIGHTS_BYTES
-from shared.train.checkpoint import CHECKPOINTS_DIR, MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE, latest_checkpoint
+from fsnet.shared.config import from_dict
+from fsnet.shared.data import CropConfig
+from fsnet.shared.inference.model import ModelFactory, ModelIdentity, PoseModel
+from fsnet.shared.messages.model import MAX_WEIGHTS_BYTES
+from fsnet.shared.train.checkpoint import CHECKPOINTS_DIR, MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE, latest_checkpoint
 
 MAX_MODEL_JSON_BYTES = 1 << 20  # a model.json is about 3 KB: room for 300x that of free-form metadata
 

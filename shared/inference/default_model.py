@@ -12,7 +12,7 @@ from pathlib import Path
 
 from pydantic import Field
 
-from shared.settings import FsnetSettings
+from fsnet.shared.settings import FsnetSettings
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "default"
 

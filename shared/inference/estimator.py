@@ -20,14 +20,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shared.geometry.boxes import bbox_pixel_slices
-from shared.inference.batcher import BatchOutput, MicroBatcher
-from shared.inference.errors import DeadlineExceeded, NotReady
-from shared.inference.inputs import DecodedFrame
-from shared.inference.metrics import InferenceMetrics
-from shared.inference.model import ModelInfo
-from shared.inference.registry import ModelRegistry
-from shared.messages import ObjectPose, PoseEstimate, TimingMs, encode_pose_estimate, failed_object_pose, object_pose
+from fsnet.shared.geometry.boxes import bbox_pixel_slices
+from fsnet.shared.inference.batcher import BatchOutput, MicroBatcher
+from fsnet.shared.inference.errors import DeadlineExceeded, NotReady
+from fsnet.shared.inference.inputs import DecodedFrame
+from fsnet.shared.inference.metrics import InferenceMetrics
+from fsnet.shared.inference.model import ModelInfo
+from fsnet.shared.inference.registry import ModelRegistry
+from fsnet.shared.messages import (
+    ObjectPose,
+    PoseEstimate,
+    TimingMs,
+    encode_pose_estimate,
+    failed_object_pose,
+    object_pose,
+)
 
 #: (depth_m (H, W) float32, K (3, 3), bbox_xyxy, category, model, rng) -> (model.n_points, 3) float32
 #: camera-frame points of the object, or a short reason why there are none (e.g. too few valid depth

@@ -25,7 +25,7 @@ from typing import Any
 
 from uvicorn.protocols.http.h11_impl import H11Protocol, RequestResponseCycle
 
-from shared.inference.errors import PROBLEM_JSON, InferenceError
+from fsnet.shared.inference.errors import PROBLEM_JSON, InferenceError
 
 log = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 from PIL import Image
 
-from shared.inference.errors import BadInput, InvalidInput, PayloadTooLarge
+from fsnet.shared.inference.errors import BadInput, InvalidInput, PayloadTooLarge
 
 _DEPTH_MODES = frozenset({"I;16", "I;16B", "I;16L", "I"})  # Pillow's names for 16-bit greyscale PNGs
 _RGB_MODES = frozenset({"RGB", "RGBA", "L", "LA", "P"})

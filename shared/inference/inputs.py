@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.inference.errors import BadInput, InvalidInput
-from shared.inference.images import b64decode, check_color_image, check_pixel_budget, decode_depth_png
-from shared.messages import (
+from fsnet.shared.inference.errors import BadInput, InvalidInput
+from fsnet.shared.inference.images import b64decode, check_color_image, check_pixel_budget, decode_depth_png
+from fsnet.shared.messages import (
     Detection,
     EstimateMeta,
     EstimateRequest,
@@ -28,7 +28,7 @@ from shared.messages import (
     decode_estimate_meta,
     decode_estimate_request,
 )
-from shared.messages.keys import check_key_chunk
+from fsnet.shared.messages.keys import check_key_chunk
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ one for the project's FS-Net.
 CONVENTIONS
 - ``points_cam_m``: (B, N, 3) float32, metres, camera frame (the object crop, not centred).
 - ``category``: (B,) int64 index into ``info.categories``, the model's one-hot order (for every
-  preset the project trains, :data:`shared.categories.CATEGORIES`).
+  preset the project trains, :data:`fsnet.shared.categories.CATEGORIES`).
 - Outputs are camera-from-object: ``rotation`` (B, 3, 3) ``R_cam_from_obj``, ``translation_m``
   (B, 3) the box centre in the camera frame, ``size_m`` (B, 3) box extents, all float64.
 """
@@ -23,7 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from shared.data import CropConfig
+from fsnet.shared.data import CropConfig
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,7 @@ def check_prediction(prediction: Prediction, batch: int) -> None:
 
 def fsnet_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], identity: ModelIdentity) -> PoseModel:
     """The project's FS-Net from its checkpoint JSON and weights (shared/model checks format, preset, shapes)."""
-    from shared.model import build_model  # the network code loads with the first model, not with this module
+    from fsnet.shared.model import build_model  # the network code loads with the first model, not with this module
 
     module = build_model(model_json, weights, source=identity.origin)
     config = module.config

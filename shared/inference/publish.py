@@ -7,10 +7,10 @@ from collections import OrderedDict
 
 import zenoh
 
-from shared.inference.metrics import InferenceMetrics
-from shared.messages import PoseEstimate
-from shared.messages.keys import poses_key
-from shared.transport import POSES_QOS, declare_publisher
+from fsnet.shared.inference.metrics import InferenceMetrics
+from fsnet.shared.messages import PoseEstimate
+from fsnet.shared.messages.keys import poses_key
+from fsnet.shared.transport import POSES_QOS, declare_publisher
 
 _MAX_PUBLISHERS = 256  # camera ids come from clients: keep the declared publishers bounded
 

@@ -23,12 +23,12 @@ from concurrent.futures import ThreadPoolExecutor
 import zenoh
 from pydantic import SecretStr
 
-from shared.inference.errors import BadInput, InferenceError, Overloaded, Unauthorized
-from shared.inference.estimator import Estimator
-from shared.inference.inputs import decode_request, parse_estimate_request
-from shared.inference.metrics import InferenceMetrics
-from shared.messages.keys import ESTIMATE
-from shared.security.api_key import api_key_matches, bearer_token
+from fsnet.shared.inference.errors import BadInput, InferenceError, Overloaded, Unauthorized
+from fsnet.shared.inference.estimator import Estimator
+from fsnet.shared.inference.inputs import decode_request, parse_estimate_request
+from fsnet.shared.inference.metrics import InferenceMetrics
+from fsnet.shared.messages.keys import ESTIMATE
+from fsnet.shared.security.api_key import api_key_matches, bearer_token
 
 log = logging.getLogger(__name__)
 

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.categories import CATEGORIES
-from shared.inference.metrics import InferenceMetrics
-from shared.inference.model import ModelInfo, PoseModel, check_prediction
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.inference.metrics import InferenceMetrics
+from fsnet.shared.inference.model import ModelInfo, PoseModel, check_prediction
 
 log = logging.getLogger(__name__)
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import zenoh
 
-from shared.inference.checkpoints import (
+from fsnet.shared.inference.checkpoints import (
     ModelLoadError,
     build_model,
     checkpoint_signature,
@@ -28,13 +28,13 @@ from shared.inference.checkpoints import (
     parse_model_json,
     recorded_crop,
 )
-from shared.inference.metrics import InferenceMetrics
-from shared.inference.model import ModelFactory, ModelIdentity, PoseModel
-from shared.inference.registry import ModelRegistry
-from shared.messages import ModelAnnouncement, decode_model_announcement
-from shared.messages.keys import models_key
-from shared.security import AnnouncementRefused, VerifyKey, verify_announcement
-from shared.transport import DecodingSubscriber
+from fsnet.shared.inference.metrics import InferenceMetrics
+from fsnet.shared.inference.model import ModelFactory, ModelIdentity, PoseModel
+from fsnet.shared.inference.registry import ModelRegistry
+from fsnet.shared.messages import ModelAnnouncement, decode_model_announcement
+from fsnet.shared.messages.keys import models_key
+from fsnet.shared.security import AnnouncementRefused, VerifyKey, verify_announcement
+from fsnet.shared.transport import DecodingSubscriber
 
 log = logging.getLogger(__name__)
 

@@ -17,12 +17,12 @@ from dataclasses import dataclass
 
 import zenoh
 
-from shared.inference.errors import InferenceError, Overloaded
-from shared.inference.estimator import Estimator
-from shared.inference.inputs import decode_frame_objects
-from shared.inference.metrics import InferenceMetrics
-from shared.messages import Frame, decode_frame
-from shared.transport import DecodingSubscriber
+from fsnet.shared.inference.errors import InferenceError, Overloaded
+from fsnet.shared.inference.estimator import Estimator
+from fsnet.shared.inference.inputs import decode_frame_objects
+from fsnet.shared.inference.metrics import InferenceMetrics
+from fsnet.shared.messages import Frame, decode_frame
+from fsnet.shared.transport import DecodingSubscriber
 
 log = logging.getLogger(__name__)
 

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.geometry.rotations import yaw_pitch_roll_deg
-from shared.messages import PoseEstimate
+from fsnet.shared.geometry.rotations import yaw_pitch_roll_deg
+from fsnet.shared.messages import PoseEstimate
 
 COLUMNS = ("camera", "seq", "category", "score", "translation m (x y z)", "yaw pitch roll deg", "size m (x y z)",
            "age s", "model")

@@ -3,11 +3,11 @@
 See docs/messages.md for keys, fields, units and QoS.
 """
 
-from shared.messages.common import REAL275_INTRINSICS, SCHEMA_VERSION, Intrinsics
-from shared.messages.errors import MessageDecodeError
-from shared.messages.frame import Frame, FrameMeta, ObjectAnnotation, decode_frame, encode_frame, make_frame
-from shared.messages.model import ModelAnnouncement, decode_model_announcement, encode_model_announcement
-from shared.messages.pose import (
+from fsnet.shared.messages.common import REAL275_INTRINSICS, SCHEMA_VERSION, Intrinsics
+from fsnet.shared.messages.errors import MessageDecodeError
+from fsnet.shared.messages.frame import Frame, FrameMeta, ObjectAnnotation, decode_frame, encode_frame, make_frame
+from fsnet.shared.messages.model import ModelAnnouncement, decode_model_announcement, encode_model_announcement
+from fsnet.shared.messages.pose import (
     ColorImage,
     DepthImage,
     Detection,

@@ -9,8 +9,8 @@ import numpy as np
 import orjson
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from shared.geometry.camera import intrinsics_matrix
-from shared.messages.errors import MessageDecodeError
+from fsnet.shared.geometry.camera import intrinsics_matrix
+from fsnet.shared.messages.errors import MessageDecodeError
 
 #: Version of every message schema in this build. A receiver refuses other versions.
 SCHEMA_VERSION = 1
@@ -59,7 +59,7 @@ class Intrinsics(Message):
         return self
 
     def matrix(self) -> np.ndarray:
-        """The 3x3 float64 matrix K (shared.geometry.camera.intrinsics_matrix)."""
+        """The 3x3 float64 matrix K (fsnet.shared.geometry.camera.intrinsics_matrix)."""
         return intrinsics_matrix(self.fx, self.fy, self.cx, self.cy)
 
 

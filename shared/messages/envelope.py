@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.messages.errors import MessageDecodeError
+from fsnet.shared.messages.errors import MessageDecodeError
 
 MAGIC = b"FSN1"
 _ALIGN = 64

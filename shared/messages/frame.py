@@ -26,8 +26,8 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
-from shared.categories import Category
-from shared.messages.common import (
+from fsnet.shared.categories import Category
+from fsnet.shared.messages.common import (
     MAX_OBJECTS,
     SCHEMA_VERSION,
     BBoxXYXY,
@@ -38,8 +38,8 @@ from shared.messages.common import (
     check_schema_version,
     validation_summary,
 )
-from shared.messages.envelope import decode_envelope, encode_envelope
-from shared.messages.errors import MessageDecodeError
+from fsnet.shared.messages.envelope import decode_envelope, encode_envelope
+from fsnet.shared.messages.errors import MessageDecodeError
 
 FRAME_KIND = "frame"
 

@@ -15,8 +15,8 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from shared.messages.common import SCHEMA_VERSION, Message, decode_json_message, encode_json_message
-from shared.messages.keys import KEY_CHUNK_PATTERN, model_weights_key
+from fsnet.shared.messages.common import SCHEMA_VERSION, Message, decode_json_message, encode_json_message
+from fsnet.shared.messages.keys import KEY_CHUNK_PATTERN, model_weights_key
 
 #: The largest weights an announcement may name: far above the paper preset (tens of MB).
 MAX_WEIGHTS_BYTES = 1 << 30

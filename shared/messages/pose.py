@@ -17,10 +17,10 @@ from typing import Any, Literal, TypeVar
 import numpy as np
 from pydantic import Field
 
-from shared.categories import Category
-from shared.geometry.boxes import box_corners_cam
-from shared.geometry.rotations import matrix_to_quaternion_xyzw
-from shared.messages.common import (
+from fsnet.shared.categories import Category
+from fsnet.shared.geometry.boxes import box_corners_cam
+from fsnet.shared.geometry.rotations import matrix_to_quaternion_xyzw
+from fsnet.shared.messages.common import (
     MAX_OBJECTS,
     SCHEMA_VERSION,
     BBoxXYXY,
@@ -32,7 +32,7 @@ from shared.messages.common import (
     decode_json_message,
     encode_json_message,
 )
-from shared.messages.errors import MessageDecodeError
+from fsnet.shared.messages.errors import MessageDecodeError
 
 PNG_BASE64_MAX = 64 * 1024 * 1024
 NO_DETECTIONS = "detections are required: there is no 2D detector yet, so give at least one detection"

@@ -4,7 +4,7 @@
 :class:`FSNetOutput`; ``model.loss(out, batch)`` the loss terms. docs/model.md describes the design.
 """
 
-from shared.model.checkpoint import (
+from fsnet.shared.model.checkpoint import (
     ModelCheckpointError,
     PresetMismatchError,
     build_model,
@@ -13,17 +13,17 @@ from shared.model.checkpoint import (
     model_state,
     save_model,
 )
-from shared.model.config import (
+from fsnet.shared.model.config import (
     EncoderConfig,
     FSNetConfig,
     HeadsConfig,
     LossConfig,
     RotationConfig,
 )
-from shared.model.fsnet import FSNet, FSNetOutput
-from shared.model.losses import BATCH_KEYS, fsnet_loss
-from shared.model.presets import PRESETS, cpu_config, paper_config, preset_config
-from shared.model.representations import (
+from fsnet.shared.model.fsnet import FSNet, FSNetOutput
+from fsnet.shared.model.losses import BATCH_KEYS, fsnet_loss
+from fsnet.shared.model.presets import PRESETS, cpu_config, paper_config, preset_config
+from fsnet.shared.model.representations import (
     REPRESENTATIONS,
     RotationRepresentation,
     make_representation,

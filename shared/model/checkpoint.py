@@ -26,12 +26,12 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save
 from torch.overrides import TorchFunctionMode
 
-import shared
-from shared.files import write_atomic
-from shared.messages.model import MAX_WEIGHTS_BYTES  # one limit for the weights a model may have, everywhere
-from shared.model.config import FSNetConfig
-from shared.model.fsnet import FSNet
-from shared.model.gcn3d import Impl
+import fsnet.shared
+from fsnet.shared.files import write_atomic
+from fsnet.shared.messages.model import MAX_WEIGHTS_BYTES  # one limit for the weights a model may have, everywhere
+from fsnet.shared.model.config import FSNetConfig
+from fsnet.shared.model.fsnet import FSNet
+from fsnet.shared.model.gcn3d import Impl
 
 MODEL_WEIGHTS = "model.safetensors"
 MODEL_JSON = "model.json"
@@ -67,7 +67,7 @@ def model_json(model: FSNet, **metadata: Any) -> dict[str, Any]:
         "representation": cfg.to_dict()["rotation"],
         "categories": list(cfg.categories),
         "mean_size_m": {c: list(s) for c, s in zip(cfg.categories, cfg.mean_size_m, strict=True)},
-        "code_version": shared.__version__,
+        "code_version": fsnet.shared.__version__,
         "config": cfg.to_dict(),
         "metadata": metadata,
     }

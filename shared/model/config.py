@@ -21,12 +21,12 @@ import typing
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
-from shared.categories import CATEGORIES, MEAN_SIZE_M, SYMMETRIC_ABOUT_Y
-from shared.config import from_dict
-from shared.model.representations import representation_class
+from fsnet.shared.categories import CATEGORIES, MEAN_SIZE_M, SYMMETRIC_ABOUT_Y
+from fsnet.shared.config import from_dict
+from fsnet.shared.model.representations import representation_class
 
 if TYPE_CHECKING:
-    from shared.model.fsnet import FSNet
+    from fsnet.shared.model.fsnet import FSNet
 
 EncoderKind = Literal["3dgc", "pointnet"]
 ENCODERS: tuple[str, ...] = typing.get_args(EncoderKind)
@@ -83,7 +83,7 @@ class RotationConfig:
     ``L_r R Q e_x`` with ``Q = Rx(theta_r) Ry(theta_g)``, each predicted as a start and an end point.
     ``r6d`` is FVR's special case (fixed zero start points, theta = 0, L = 1). ``decoupled`` gives each
     sub-term its own decoder, as in the paper's table. ``name`` is one of
-    :data:`shared.model.representations.REPRESENTATIONS`, whose classes say which forms exist.
+    :data:`fsnet.shared.model.representations.REPRESENTATIONS`, whose classes say which forms exist.
     """
 
     name: str = "fvr"
@@ -135,7 +135,7 @@ class FSNetConfig:
 
     def setup(self, impl: Literal["fast", "reference"] = "fast") -> FSNet:
         """Build the network this config describes (``reference``: the eager baseline, same weights)."""
-        from shared.model.fsnet import FSNet
+        from fsnet.shared.model.fsnet import FSNet
 
         return FSNet(self, impl=impl)
 

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn as nn
 
-from shared.model.config import EncoderConfig
-from shared.model.gcn3d import GraphConv, Impl, PointHierarchy, SurfaceConv, pool_features
-from shared.model.gcn_ops import gather_points
+from fsnet.shared.model.config import EncoderConfig
+from fsnet.shared.model.gcn3d import GraphConv, Impl, PointHierarchy, SurfaceConv, pool_features
+from fsnet.shared.model.gcn_ops import gather_points
 
 
 @dataclass

@@ -17,14 +17,14 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from shared.model.config import FSNetConfig
-from shared.model.encoder import GCN3DEncoder, PointNetEncoder
-from shared.model.gcn3d import Impl, build_hierarchy
-from shared.model.gcn_ops import Backend, default_backend, gather_points
-from shared.model.heads import ReconstructionHead, ResidualPointNet, RotationHead, SegmentationHead
-from shared.model.losses import LossTerms, fsnet_loss
-from shared.model.representations import make_representation
-from shared.model.selection import select_object_points
+from fsnet.shared.model.config import FSNetConfig
+from fsnet.shared.model.encoder import GCN3DEncoder, PointNetEncoder
+from fsnet.shared.model.gcn3d import Impl, build_hierarchy
+from fsnet.shared.model.gcn_ops import Backend, default_backend, gather_points
+from fsnet.shared.model.heads import ReconstructionHead, ResidualPointNet, RotationHead, SegmentationHead
+from fsnet.shared.model.losses import LossTerms, fsnet_loss
+from fsnet.shared.model.representations import make_representation
+from fsnet.shared.model.selection import select_object_points
 
 
 @dataclass
@@ -135,5 +135,5 @@ class FSNet(nn.Module):
         )
 
     def loss(self, out: FSNetOutput, batch: dict[str, torch.Tensor]) -> LossTerms:
-        """Named loss terms and their weighted ``total`` (see :func:`shared.model.losses.fsnet_loss`)."""
+        """Named loss terms and their weighted ``total`` (see :func:`fsnet.shared.model.losses.fsnet_loss`)."""
         return fsnet_loss(self.config, self.representation, self.mean_size_m, out, batch)

@@ -24,7 +24,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from shared.model.gcn_ops import (
+from fsnet.shared.model.gcn_ops import (
     Backend,
     gather_points,
     gcn_aggregate,

@@ -31,7 +31,7 @@ from typing import Literal
 
 import torch
 
-from shared.model.native import load_kernels
+from fsnet.shared.model.native import load_kernels
 
 Backend = Literal["native", "torch"]
 _NATIVE_DTYPES = {torch.float32: "f32", torch.float64: "f64"}

@@ -3,7 +3,7 @@
 CONVENTIONS
 - Per-point layers are 1x1 convolutions written as ``nn.Linear`` on ``(B, M, C)``; BatchNorm runs on
   the flattened ``(B * M, C)`` (the same statistics as Conv1d + BatchNorm1d over ``(B, C, M)``).
-- Heads that read per-point features get them through :func:`shared.model.encoder.first_layer`, so
+- Heads that read per-point features get them through :func:`fsnet.shared.model.encoder.first_layer`, so
   the fast path never materialises the concatenated feature.
 - Lengths the heads predict are in ``LossConfig.length_unit_m`` (the model converts to metres).
 """
@@ -15,8 +15,8 @@ from collections.abc import Sequence
 import torch
 import torch.nn as nn
 
-from shared.model.encoder import PointFeatures, first_layer
-from shared.model.gcn3d import Impl
+from fsnet.shared.model.encoder import PointFeatures, first_layer
+from fsnet.shared.model.gcn3d import Impl
 
 
 def _mlp(widths: Sequence[int], batch_norm: bool, norm_last: bool, relu_last: bool) -> nn.ModuleList:

@@ -18,11 +18,11 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 
-from shared.model.config import FSNetConfig
-from shared.model.representations import RotationRepresentation
+from fsnet.shared.model.config import FSNetConfig
+from fsnet.shared.model.representations import RotationRepresentation
 
 if TYPE_CHECKING:
-    from shared.model.fsnet import FSNetOutput
+    from fsnet.shared.model.fsnet import FSNetOutput
 
 LossTerms = dict[str, torch.Tensor]
 TERMS = ("seg", "rec", "rot", "trans", "size")

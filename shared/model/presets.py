@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
-from shared.model.config import EncoderConfig, FSNetConfig, HeadsConfig
+from fsnet.shared.model.config import EncoderConfig, FSNetConfig, HeadsConfig
 
 
 def paper_config() -> FSNetConfig:

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 
-from shared.model.rotation_ops import (
+from fsnet.shared.model.rotation_ops import (
     axis_angle_to_matrix,
     euler_zyx_to_matrix,
     matrix_to_axis_angle,
@@ -42,7 +42,7 @@ from shared.model.rotation_ops import (
 )
 
 if TYPE_CHECKING:
-    from shared.model.config import RotationConfig
+    from fsnet.shared.model.config import RotationConfig
 
 _EPS = 1e-12
 

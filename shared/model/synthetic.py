@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from shared.categories import CATEGORIES, MEAN_SIZE_M, SYMMETRIC_ABOUT_Y
-from shared.geometry.rotations import random_rotations
+from fsnet.shared.categories import CATEGORIES, MEAN_SIZE_M, SYMMETRIC_ABOUT_Y
+from fsnet.shared.geometry.rotations import random_rotations
 
 # Outward normals of the six faces in the object frame (+X, -X, +Y, -Y, +Z, -Z).
 _NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64)

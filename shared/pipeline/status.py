@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.categories import is_symmetric
-from shared.geometry.rotations import rotation_error_deg
-from shared.messages.frame import FrameMeta, ObjectAnnotation
-from shared.messages.model import ModelAnnouncement
-from shared.messages.pose import PoseEstimate
+from fsnet.shared.categories import is_symmetric
+from fsnet.shared.geometry.rotations import rotation_error_deg
+from fsnet.shared.messages.frame import FrameMeta, ObjectAnnotation
+from fsnet.shared.messages.model import ModelAnnouncement
+from fsnet.shared.messages.pose import PoseEstimate
 
 _KEEP_FRAMES = 256
 _WINDOW_S = 10.0

@@ -10,14 +10,14 @@ import os
 # on CPU (Mesa llvmpipe) and GPU alike. Set here, before any submodule imports pyrender.
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-from shared.render.contact_sheet import contact_sheet, draw_frame  # noqa: E402
-from shared.render.depth_noise import DepthNoiseConfig, apply_depth_noise  # noqa: E402
-from shared.render.frames import FrameRenderer, RenderedView  # noqa: E402
-from shared.render.intrinsics import check_render_intrinsics, scaled_intrinsics  # noqa: E402
-from shared.render.pyrender_backend import PyrenderBackend  # noqa: E402
-from shared.render.renderer import Renderer, RenderPasses, Silhouette  # noqa: E402
-from shared.render.sampler import NothingFitsError, SceneConfig, SceneSampler, ShapePicker  # noqa: E402
-from shared.render.scene import (  # noqa: E402
+from fsnet.shared.render.contact_sheet import contact_sheet, draw_frame  # noqa: E402
+from fsnet.shared.render.depth_noise import DepthNoiseConfig, apply_depth_noise  # noqa: E402
+from fsnet.shared.render.frames import FrameRenderer, RenderedView  # noqa: E402
+from fsnet.shared.render.intrinsics import check_render_intrinsics, scaled_intrinsics  # noqa: E402
+from fsnet.shared.render.pyrender_backend import PyrenderBackend  # noqa: E402
+from fsnet.shared.render.renderer import Renderer, RenderPasses, Silhouette  # noqa: E402
+from fsnet.shared.render.sampler import NothingFitsError, SceneConfig, SceneSampler, ShapePicker  # noqa: E402
+from fsnet.shared.render.scene import (  # noqa: E402
     Camera,
     Distractor,
     Light,
@@ -27,8 +27,8 @@ from shared.render.scene import (  # noqa: E402
     Table,
     View,
 )
-from shared.render.seeds import FrameSeeds  # noqa: E402
-from shared.render.stream import StreamReport, stream_frames  # noqa: E402
+from fsnet.shared.render.seeds import FrameSeeds  # noqa: E402
+from fsnet.shared.render.stream import StreamReport, stream_frames  # noqa: E402
 
 __all__ = [
     "Camera", "DepthNoiseConfig", "Distractor", "FrameRenderer", "FrameSeeds", "Light", "Material",

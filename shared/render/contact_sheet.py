@@ -14,9 +14,9 @@ from collections.abc import Sequence
 import numpy as np
 from PIL import Image, ImageDraw
 
-from shared.geometry.boxes import box_corners_cam
-from shared.geometry.camera import project_points
-from shared.messages import Frame
+from fsnet.shared.geometry.boxes import box_corners_cam
+from fsnet.shared.geometry.camera import project_points
+from fsnet.shared.messages import Frame
 
 _PALETTE = np.array([[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48],
                      [145, 30, 180], [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212]],

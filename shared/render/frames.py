@@ -1,4 +1,4 @@
-"""Frame assembly: scenes and views in, :class:`shared.messages.Frame` messages out.
+"""Frame assembly: scenes and views in, :class:`fsnet.shared.messages.Frame` messages out.
 
 Frame ``seq`` of a worker shows view ``seq % views_per_scene`` of scene
 ``seq // views_per_scene``; both are drawn from the worker's :class:`FrameSeeds`, so a frame
@@ -26,14 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.messages import Frame, FrameMeta, Intrinsics, make_frame
-from shared.render.depth_noise import DepthNoiseConfig, apply_depth_noise
-from shared.render.intrinsics import check_render_intrinsics
-from shared.render.labels import annotate_objects
-from shared.render.renderer import Renderer, Silhouette
-from shared.render.sampler import SceneSampler
-from shared.render.scene import Scene, View
-from shared.render.seeds import FrameSeeds
+from fsnet.shared.messages import Frame, FrameMeta, Intrinsics, make_frame
+from fsnet.shared.render.depth_noise import DepthNoiseConfig, apply_depth_noise
+from fsnet.shared.render.intrinsics import check_render_intrinsics
+from fsnet.shared.render.labels import annotate_objects
+from fsnet.shared.render.renderer import Renderer, Silhouette
+from fsnet.shared.render.sampler import SceneSampler
+from fsnet.shared.render.scene import Scene, View
+from fsnet.shared.render.seeds import FrameSeeds
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,7 +77,7 @@ class FrameRenderer:
         views_per_scene: consecutive frames showing one scene from different views (>= 1).
         noise: the depth sensor model, or None for noise-free depth.
         visibility: measure ``visible_fraction`` by rendering each object alone. Off is a
-            throughput mode (see :func:`shared.render.labels.annotate_objects`).
+            throughput mode (see :func:`fsnet.shared.render.labels.annotate_objects`).
         handle_min_pixels: visible handle pixels for a mug's handle to count as visible.
         source_id: ``FrameMeta.source_id`` of every frame.
     """

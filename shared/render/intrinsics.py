@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from shared.messages import Intrinsics
+from fsnet.shared.messages import Intrinsics
 
 #: Field-of-view limits (degrees) of a camera the scene sampler can frame sensibly.
 MIN_FOV_DEG, MAX_FOV_DEG = 10.0, 150.0

@@ -17,12 +17,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from shared.categories import category_spec
-from shared.geometry.boxes import bbox_xyxy_from_mask
-from shared.messages import ObjectAnnotation
-from shared.render.regions import image_region, object_region
-from shared.render.renderer import RenderPasses, Silhouette
-from shared.render.scene import Camera, PlacedObject
+from fsnet.shared.categories import category_spec
+from fsnet.shared.geometry.boxes import bbox_xyxy_from_mask
+from fsnet.shared.messages import ObjectAnnotation
+from fsnet.shared.render.regions import image_region, object_region
+from fsnet.shared.render.renderer import RenderPasses, Silhouette
+from fsnet.shared.render.scene import Camera, PlacedObject
 
 
 def annotate_objects(objects: Sequence[PlacedObject], camera: Camera, passes: RenderPasses,

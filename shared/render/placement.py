@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.geometry.boxes import box_corners_obj
-from shared.geometry.rotations import axis_angle_to_matrix
+from fsnet.shared.geometry.boxes import box_corners_obj
+from fsnet.shared.geometry.rotations import axis_angle_to_matrix
 
 #: Canonical frame (+Y up) to world (+Z up): object Y -> world Z, object Z -> world -Y.
 R_WORLD_FROM_UPRIGHT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])

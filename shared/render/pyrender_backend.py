@@ -1,4 +1,4 @@
-"""The pyrender adapter, the one :class:`shared.render.renderer.Renderer`: renders a backend-free
+"""The pyrender adapter, the one :class:`fsnet.shared.render.renderer.Renderer`: renders a backend-free
 :class:`Scene` seen in a :class:`View`.
 
 CONVENTIONS
@@ -31,10 +31,10 @@ import pyrender
 import trimesh
 from pyrender.constants import RenderFlags
 
-from shared.render.gl_renderer import CentreSampledOffscreenRenderer
-from shared.render.regions import PixelRegion, canvas_region, object_region
-from shared.render.renderer import RenderPasses, Silhouette
-from shared.render.scene import Light, Material, PlacedObject, Scene, View
+from fsnet.shared.render.gl_renderer import CentreSampledOffscreenRenderer
+from fsnet.shared.render.regions import PixelRegion, canvas_region, object_region
+from fsnet.shared.render.renderer import RenderPasses, Silhouette
+from fsnet.shared.render.scene import Light, Material, PlacedObject, Scene, View
 
 #: Clipping planes of the GL camera, metres. Near: closer than any sensor measures. Far: beyond the table.
 ZNEAR_M = 0.05

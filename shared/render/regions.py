@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.geometry.boxes import box_corners_cam
-from shared.geometry.camera import project_points
+from fsnet.shared.geometry.boxes import box_corners_cam
+from fsnet.shared.geometry.camera import project_points
 
 #: Corners nearer than this (metres) make the projection unbounded; the region is then the canvas.
 _MIN_CORNER_Z_M = 1e-3

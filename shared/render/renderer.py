@@ -1,6 +1,6 @@
 """What a renderer must do: the seam between the backend-free scene model and any rasteriser.
 
-:class:`shared.render.frames.FrameRenderer` takes any :class:`Renderer`; it is built by the
+:class:`fsnet.shared.render.frames.FrameRenderer` takes any :class:`Renderer`; it is built by the
 composition (services/render/service.py), never chosen in the core. pyrender through EGL
 (shared/render/pyrender_backend.py) is the one implementation shipped.
 
@@ -34,8 +34,8 @@ from typing import Protocol
 
 import numpy as np
 
-from shared.render.regions import PixelRegion
-from shared.render.scene import Scene, View
+from fsnet.shared.render.regions import PixelRegion
+from fsnet.shared.render.scene import Scene, View
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class Silhouette:
 
     Attributes:
         region: where ``mask`` lies in image pixel coordinates; may extend beyond the image, at
-            most to the canvas of three times the image size (:func:`shared.render.regions.canvas_region`).
+            most to the canvas of three times the image size (:func:`fsnet.shared.render.regions.canvas_region`).
         mask: (region.height, region.width) bool, True where the object covers the pixel centre.
     """
 

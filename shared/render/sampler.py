@@ -13,14 +13,14 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from shared.categories import Category, check_category
-from shared.geometry.transforms import make_transform
-from shared.messages import Intrinsics
-from shared.render.placement import footprint_radius_m, place_footprint, rest_height_m, rest_rotation
-from shared.render.scene import Camera, Distractor, Light, Material, PlacedObject, Scene, Table, View
-from shared.render.textures import table_texture
-from shared.render.viewpoint import aim_T_world_from_light, look_at_T_world_from_cam, spherical_offset_m
-from shared.shapes.base import ObjectShape
+from fsnet.shared.categories import Category, check_category
+from fsnet.shared.geometry.transforms import make_transform
+from fsnet.shared.messages import Intrinsics
+from fsnet.shared.render.placement import footprint_radius_m, place_footprint, rest_height_m, rest_rotation
+from fsnet.shared.render.scene import Camera, Distractor, Light, Material, PlacedObject, Scene, Table, View
+from fsnet.shared.render.textures import table_texture
+from fsnet.shared.render.viewpoint import aim_T_world_from_light, look_at_T_world_from_cam, spherical_offset_m
+from fsnet.shared.shapes.base import ObjectShape
 
 #: Picks one instance of a category: ``pick_shape(category, rng) -> ObjectShape``.
 ShapePicker = Callable[[Category, np.random.Generator], ObjectShape]

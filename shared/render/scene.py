@@ -1,7 +1,7 @@
 """The backend-free scene model: what is on the table, where the camera is, how it is lit.
 
 Nothing here knows about pyrender or OpenGL; renderers are adapters that read these objects
-(the :class:`shared.render.renderer.Renderer` protocol; shared/render/pyrender_backend.py).
+(the :class:`fsnet.shared.render.renderer.Renderer` protocol; shared/render/pyrender_backend.py).
 A :class:`Scene` is the static world (table, objects, distractors); a :class:`View` is one
 camera pose with its lighting. A BOP scene is one ``Scene`` seen in several ``View``s.
 
@@ -24,9 +24,9 @@ from typing import Literal
 import numpy as np
 import trimesh
 
-from shared.geometry.transforms import invert_transform
-from shared.messages import Intrinsics
-from shared.shapes.base import ObjectShape
+from fsnet.shared.geometry.transforms import invert_transform
+from fsnet.shared.messages import Intrinsics
+from fsnet.shared.shapes.base import ObjectShape
 
 
 @dataclass(frozen=True)

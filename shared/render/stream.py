@@ -1,6 +1,6 @@
 """Streaming rendered frames over zenoh: ``fsnet/frames/<source_id>``, paced, announced, logged.
 
-The stream publishes :func:`shared.messages.encode_frame` payloads with :data:`FRAMES_QOS`
+The stream publishes :func:`fsnet.shared.messages.encode_frame` payloads with :data:`FRAMES_QOS`
 (reliable, blocking: a slow subscriber slows the renderer down instead of losing fragments)
 and holds the liveliness token ``fsnet/alive/render/<source_id>`` while it runs.
 
@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import zenoh
 
-from shared.messages import encode_frame
-from shared.messages.keys import alive_key, frames_key
-from shared.render.frames import FrameRenderer
-from shared.transport import FRAMES_QOS, declare_publisher
+from fsnet.shared.messages import encode_frame
+from fsnet.shared.messages.keys import alive_key, frames_key
+from fsnet.shared.render.frames import FrameRenderer
+from fsnet.shared.transport import FRAMES_QOS, declare_publisher
 
 log = logging.getLogger(__name__)
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.geometry.rotations import axis_angle_to_matrix
-from shared.geometry.transforms import make_transform
+from fsnet.shared.geometry.rotations import axis_angle_to_matrix
+from fsnet.shared.geometry.transforms import make_transform
 
 _UP = np.array([0.0, 0.0, 1.0])
 

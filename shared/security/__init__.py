@@ -3,8 +3,8 @@
 docs/inference.md ("Threat model") says what is trusted, what is authenticated and why.
 """
 
-from shared.security.api_key import api_key_matches
-from shared.security.signing import (
+from fsnet.shared.security.api_key import api_key_matches
+from fsnet.shared.security.signing import (
     AnnouncementRefused,
     SigningKey,
     VerifyKey,

@@ -24,7 +24,7 @@ from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 from cryptography.hazmat.primitives.serialization import Encoding, NoEncryption, PrivateFormat, PublicFormat
 
-from shared.messages.model import ModelAnnouncement, signed_bytes
+from fsnet.shared.messages.model import ModelAnnouncement, signed_bytes
 
 _KEY_BYTES = 32
 

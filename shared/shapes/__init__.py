@@ -1,7 +1,7 @@
 """Object shapes in canonical frames: procedural families per category and user meshes."""
 
-from shared.shapes.base import ObjectShape
-from shared.shapes.procedural import (
+from fsnet.shared.shapes.base import ObjectShape
+from fsnet.shared.shapes.procedural import (
     SHAPE_FAMILIES,
     SPLITS,
     ShapeFamily,
@@ -11,8 +11,8 @@ from shared.shapes.procedural import (
     register_shape_family,
     seed_split,
 )
-from shared.shapes.source import ShapeSource
-from shared.shapes.user import Units, UserMeshError, load_user_shape, load_user_shapes
+from fsnet.shared.shapes.source import ShapeSource
+from fsnet.shared.shapes.user import Units, UserMeshError, load_user_shape, load_user_shapes
 
 __all__ = [
     "SHAPE_FAMILIES", "SPLITS", "ObjectShape", "ShapeFamily", "ShapeSource", "Split", "Units", "UserMeshError",

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from shared.categories import Category
+from fsnet.shared.categories import Category
 
 
 @dataclass(frozen=True, eq=False)
@@ -22,7 +22,7 @@ class ObjectShape:
     """One object instance: its mesh in the canonical frame and the facts labels need.
 
     Attributes:
-        category: one of shared.categories.CATEGORIES.
+        category: one of fsnet.shared.categories.CATEGORIES.
         mesh_id: stable identifier, ``procedural/<category>/<seed:06d>`` or ``user/<category>/<file stem>``.
         mesh: the triangle mesh, canonical frame, metres.
         size_m: (3,) float64 tight box extents (x, y, z) of ``mesh`` in metres.

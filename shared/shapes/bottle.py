@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.shapes.parts import Part
-from shared.shapes.revolve import arc, revolve_profile, smooth_step
+from fsnet.shared.shapes.parts import Part
+from fsnet.shared.shapes.revolve import arc, revolve_profile, smooth_step
 
 SEGMENTS = 40
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.shapes.parts import Part
-from shared.shapes.revolve import revolve_profile
-from shared.shapes.vessel import VesselParams, vessel_profile
+from fsnet.shared.shapes.parts import Part
+from fsnet.shared.shapes.revolve import revolve_profile
+from fsnet.shared.shapes.vessel import VesselParams, vessel_profile
 
 SEGMENTS = 48
 

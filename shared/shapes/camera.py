@@ -16,9 +16,9 @@ from typing import Literal
 
 import numpy as np
 
-from shared.shapes.parts import Part, rotation_x
-from shared.shapes.revolve import revolve_profile
-from shared.shapes.solids import extrude_convex, rectangle, regular_polygon, rounded_polygon
+from fsnet.shared.shapes.parts import Part, rotation_x
+from fsnet.shared.shapes.revolve import revolve_profile
+from fsnet.shared.shapes.solids import extrude_convex, rectangle, regular_polygon, rounded_polygon
 
 LENS_SEGMENTS = 40
 #: How deep (metres) attached parts are sunk into the body so no crack shows.

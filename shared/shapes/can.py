@@ -13,8 +13,8 @@ from typing import Literal
 
 import numpy as np
 
-from shared.shapes.parts import Part
-from shared.shapes.revolve import revolve_profile, smooth_step
+from fsnet.shared.shapes.parts import Part
+from fsnet.shared.shapes.revolve import revolve_profile, smooth_step
 
 SEGMENTS = 40
 

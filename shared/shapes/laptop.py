@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.shapes.parts import Part
-from shared.shapes.solids import counter_clockwise, extrude_convex, regular_polygon, rounded_polygon
+from fsnet.shared.shapes.parts import Part
+from fsnet.shared.shapes.solids import counter_clockwise, extrude_convex, regular_polygon, rounded_polygon
 
 HINGE_SIDES = 16
 

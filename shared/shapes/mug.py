@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.shapes.parts import Part
-from shared.shapes.revolve import revolve_profile
-from shared.shapes.solids import min_curvature_radius_m, sweep_tube
-from shared.shapes.vessel import VesselParams, VesselProfile, vessel_profile
+from fsnet.shared.shapes.parts import Part
+from fsnet.shared.shapes.revolve import revolve_profile
+from fsnet.shared.shapes.solids import min_curvature_radius_m, sweep_tube
+from fsnet.shared.shapes.vessel import VesselParams, VesselProfile, vessel_profile
 
 SEGMENTS = 48
 HANDLE_SIDES = 12

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from shared.categories import Category
-from shared.shapes.base import ObjectShape
+from fsnet.shared.categories import Category
+from fsnet.shared.shapes.base import ObjectShape
 
 
 @dataclass(frozen=True)

@@ -19,15 +19,15 @@ from typing import Literal
 
 import numpy as np
 
-from shared.categories import Category, category_index, check_category
-from shared.shapes.base import ObjectShape
-from shared.shapes.bottle import bottle_parts, sample_bottle_params
-from shared.shapes.bowl import bowl_parts, sample_bowl_params
-from shared.shapes.camera import camera_parts, sample_camera_params
-from shared.shapes.can import can_parts, sample_can_params
-from shared.shapes.laptop import laptop_parts, sample_laptop_params
-from shared.shapes.mug import mug_parts, sample_mug_params
-from shared.shapes.parts import Part, assemble_shape
+from fsnet.shared.categories import Category, category_index, check_category
+from fsnet.shared.shapes.base import ObjectShape
+from fsnet.shared.shapes.bottle import bottle_parts, sample_bottle_params
+from fsnet.shared.shapes.bowl import bowl_parts, sample_bowl_params
+from fsnet.shared.shapes.camera import camera_parts, sample_camera_params
+from fsnet.shared.shapes.can import can_parts, sample_can_params
+from fsnet.shared.shapes.laptop import laptop_parts, sample_laptop_params
+from fsnet.shared.shapes.mug import mug_parts, sample_mug_params
+from fsnet.shared.shapes.parts import Part, assemble_shape
 
 Split = Literal["train", "test"]
 SPLITS: tuple[Split, ...] = ("train", "test")

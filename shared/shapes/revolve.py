@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.shapes.parts import Part
+from fsnet.shared.shapes.parts import Part
 
 #: Points on a profile closer than this (metres) are merged; they would make degenerate faces.
 _MERGE_TOL_M = 1e-7

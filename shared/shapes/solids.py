@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 
-from shared.shapes.parts import Part
+from fsnet.shared.shapes.parts import Part
 
 _CYCLIC_AXES = {"z": (0, 1, 2), "x": (1, 2, 0), "y": (2, 0, 1)}
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.categories import Category, check_category
-from shared.shapes.base import ObjectShape
-from shared.shapes.procedural import SPLITS, Split, instance_seed, make_procedural_shape
-from shared.shapes.user import Units, load_user_shapes
+from fsnet.shared.categories import Category, check_category
+from fsnet.shared.shapes.base import ObjectShape
+from fsnet.shared.shapes.procedural import SPLITS, Split, instance_seed, make_procedural_shape
+from fsnet.shared.shapes.user import Units, load_user_shapes
 
 
 class ShapeSource:

@@ -20,8 +20,8 @@ from typing import Literal
 import numpy as np
 import trimesh
 
-from shared.categories import CATEGORIES, UnknownCategoryError, check_category, mean_size_m
-from shared.shapes.base import ObjectShape
+from fsnet.shared.categories import CATEGORIES, UnknownCategoryError, check_category, mean_size_m
+from fsnet.shared.shapes.base import ObjectShape
 
 Units = Literal["m", "cm", "mm", "auto"]
 

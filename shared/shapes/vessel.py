@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 
-from shared.shapes.revolve import arc
+from fsnet.shared.shapes.revolve import arc
 
 
 @dataclass(frozen=True)

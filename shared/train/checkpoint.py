@@ -37,7 +37,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from shared.files import fsync_dir, temp_path, write_atomic
+from fsnet.shared.files import fsync_dir, temp_path, write_atomic
 
 CHECKPOINTS_DIR = "checkpoints"
 LATEST = "LATEST"

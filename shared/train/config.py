@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from shared.augment.pipeline import AugmentConfig
-from shared.config import Config, bounded
-from shared.data.samples import SampleConfig
+from fsnet.shared.augment.pipeline import AugmentConfig
+from fsnet.shared.config import Config, bounded
+from fsnet.shared.data.samples import SampleConfig
 
 
 @dataclass(frozen=True)

@@ -21,12 +21,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-import shared
-from shared.augment.pipeline import BatchAugmenter
-from shared.config import jsonable
-from shared.model.checkpoint import ModelCheckpointError, config_from_json, model_json
-from shared.model.config import FSNetConfig
-from shared.train.checkpoint import (
+import fsnet.shared
+from fsnet.shared.augment.pipeline import BatchAugmenter
+from fsnet.shared.config import jsonable
+from fsnet.shared.model.checkpoint import ModelCheckpointError, config_from_json, model_json
+from fsnet.shared.model.config import FSNetConfig
+from fsnet.shared.train.checkpoint import (
     CHECKPOINTS_DIR,
     LoadedCheckpoint,
     SavedCheckpoint,
@@ -36,11 +36,11 @@ from shared.train.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from shared.train.config import TrainConfig
-from shared.train.distributed import DistInfo
-from shared.train.metrics import METRICS_CSV, MetricsLog, plot_losses
-from shared.train.sources import BatchSource
-from shared.train.validation import Validator
+from fsnet.shared.train.config import TrainConfig
+from fsnet.shared.train.distributed import DistInfo
+from fsnet.shared.train.metrics import METRICS_CSV, MetricsLog, plot_losses
+from fsnet.shared.train.sources import BatchSource
+from fsnet.shared.train.validation import Validator
 
 log = logging.getLogger(__name__)
 
@@ -228,7 +228,7 @@ class Trainer:
         if not self.dist.is_main:
             return None
         train_state = {"rng": rng_state({}),
-                       "config": self.config.to_dict(), "code_version": shared.__version__,
+                       "config": self.config.to_dict(), "code_version": fsnet.shared.__version__,
                        "replay": jsonable(self.source.stats())}
         # The crop travels with the weights: inference must sample objects exactly as training did.
         description = model_json(self.model, step=self.step, run=self.run_dir.name,

@@ -7,7 +7,7 @@ import io
 import math
 from pathlib import Path
 
-from shared.files import write_atomic
+from fsnet.shared.files import write_atomic
 
 METRICS_CSV = "metrics.csv"
 LOSS_PNG = "loss.png"

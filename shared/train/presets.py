@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from shared.train.config import OptimConfig, TrainConfig
+from fsnet.shared.train.config import OptimConfig, TrainConfig
 
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     # The paper's optimiser: Adam 1e-3, a quarter every 10 epochs (FS-Net: 1500 samples an epoch, batch 12).

@@ -1,6 +1,6 @@
 """Where training batches come from: a replay buffer fed by zenoh, by a dataset on disk, or both.
 
-Both paths end in the same :class:`~shared.data.replay.ReplayBuffer`: live frames are added by the
+Both paths end in the same :class:`~fsnet.shared.data.replay.ReplayBuffer`: live frames are added by the
 zenoh callback as they arrive (drop-oldest), dataset frames are added once at start-up (the buffer
 is sized to hold them all). The trainer only ever calls :meth:`BatchSource.next_batch`.
 """
@@ -13,9 +13,9 @@ from collections.abc import Iterable
 import numpy as np
 import torch
 
-from shared.data.collate import collate
-from shared.data.replay import ReplayBuffer, ReplayStats
-from shared.messages.frame import Frame, make_frame
+from fsnet.shared.data.collate import collate
+from fsnet.shared.data.replay import ReplayBuffer, ReplayStats
+from fsnet.shared.messages.frame import Frame, make_frame
 
 log = logging.getLogger(__name__)
 

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from shared.categories import CATEGORIES
-from shared.data.collate import collate
-from shared.data.samples import ObjectSample
-from shared.geometry.rotations import rotation_error_deg
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.data.collate import collate
+from fsnet.shared.data.samples import ObjectSample
+from fsnet.shared.geometry.rotations import rotation_error_deg
 
 VAL_CSV = "val.csv"
 

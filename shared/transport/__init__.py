@@ -1,10 +1,10 @@
 """Zenoh transport: sessions from settings, per-stream QoS, decoding subscribers, a free loopback port."""
 
-from shared.transport.ports import free_tcp_port
-from shared.transport.qos import FRAMES_QOS, MODELS_QOS, POSES_QOS, StreamQoS, declare_publisher
-from shared.transport.session import open_session, zenoh_config
-from shared.transport.settings import ZenohSettings, check_endpoint
-from shared.transport.subscribers import DecodingSubscriber, ReceiveStats
+from fsnet.shared.transport.ports import free_tcp_port
+from fsnet.shared.transport.qos import FRAMES_QOS, MODELS_QOS, POSES_QOS, StreamQoS, declare_publisher
+from fsnet.shared.transport.session import open_session, zenoh_config
+from fsnet.shared.transport.settings import ZenohSettings, check_endpoint
+from fsnet.shared.transport.subscribers import DecodingSubscriber, ReceiveStats
 
 __all__ = [
     "FRAMES_QOS", "MODELS_QOS", "POSES_QOS", "DecodingSubscriber", "ReceiveStats", "StreamQoS",

@@ -9,9 +9,9 @@ from __future__ import annotations
 import logging
 import threading
 
-from shared.messages.keys import ALIVE_ALL
-from shared.transport.session import open_session
-from shared.transport.settings import ZenohSettings
+from fsnet.shared.messages.keys import ALIVE_ALL
+from fsnet.shared.transport.session import open_session
+from fsnet.shared.transport.settings import ZenohSettings
 
 log = logging.getLogger(__name__)
 

@@ -7,7 +7,7 @@ import logging
 
 import zenoh
 
-from shared.transport.settings import ZenohSettings
+from fsnet.shared.transport.settings import ZenohSettings
 
 log = logging.getLogger(__name__)
 

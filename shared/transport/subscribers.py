@@ -12,7 +12,7 @@ from typing import Generic, TypeVar
 
 import zenoh
 
-from shared.messages.errors import MessageDecodeError
+from fsnet.shared.messages.errors import MessageDecodeError
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)

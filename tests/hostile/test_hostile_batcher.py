@@ -16,8 +16,8 @@ import time
 import numpy as np
 import pytest
 
-from shared.categories import CATEGORIES
-from shared.inference import (
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.inference import (
     DeadlineExceeded,
     InferenceFailed,
     InferenceMetrics,

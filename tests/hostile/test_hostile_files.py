@@ -22,15 +22,15 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-import shared.train.checkpoint as checkpoint_module
-from services.cli import app
-from shared.bop import layout
-from shared.bop.writer import DATASET_MARKER
-from shared.data.replay import ReplayBuffer
-from shared.data.synthetic import table_scene
-from shared.messages.common import Intrinsics
-from shared.model.presets import preset_config
-from shared.train.checkpoint import (
+import fsnet.shared.train.checkpoint as checkpoint_module
+from fsnet.services.cli import app
+from fsnet.shared.bop import layout
+from fsnet.shared.bop.writer import DATASET_MARKER
+from fsnet.shared.data.replay import ReplayBuffer
+from fsnet.shared.data.synthetic import table_scene
+from fsnet.shared.messages.common import Intrinsics
+from fsnet.shared.model.presets import preset_config
+from fsnet.shared.train.checkpoint import (
     CHECKPOINTS_DIR,
     LATEST,
     checkpoint_step,
@@ -40,12 +40,12 @@ from shared.train.checkpoint import (
     save_checkpoint,
     step_dirs,
 )
-from shared.train.config import TrainConfig
-from shared.train.distributed import DistInfo
-from shared.train.loop import Trainer
-from shared.train.metrics import METRICS_CSV
-from shared.train.presets import preset_train_defaults
-from shared.train.sources import BatchSource
+from fsnet.shared.train.config import TrainConfig
+from fsnet.shared.train.distributed import DistInfo
+from fsnet.shared.train.loop import Trainer
+from fsnet.shared.train.metrics import METRICS_CSV
+from fsnet.shared.train.presets import preset_train_defaults
+from fsnet.shared.train.sources import BatchSource
 
 INTRINSICS = Intrinsics(fx=300.0, fy=300.0, cx=159.5, cy=119.5, width=320, height=240)
 CPU = DistInfo(rank=0, world_size=1, local_rank=0, device=torch.device("cpu"), backend=None)
@@ -142,7 +142,7 @@ def test_training_goes_on_past_a_failed_checkpoint(source, tmp_path, monkeypatch
         real_save(path, tensors)
 
     monkeypatch.setattr(checkpoint_module, "_save_tensors", disk_full_at_step_4)
-    with caplog.at_level(logging.ERROR, logger="shared.train.loop"):
+    with caplog.at_level(logging.ERROR, logger="fsnet.shared.train.loop"):
         result = trainer(source, tmp_path, steps=6, checkpoint_every=2).run()
     assert result.step == 6 and result.checkpoint_failures == 1 and result.final_saved
     assert [p.name for p in step_dirs(tmp_path)] == ["step-000002", "step-000006"]
@@ -163,7 +163,7 @@ def test_fsnet_train_refuses_an_existing_run_without_resume(source, tmp_path, ho
     data = tmp_path / "data"
     data.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("FSNET_")}
-    result = subprocess.run([sys.executable, "-m", "services", "train", "--data", str(data), "--out", str(out),
+    result = subprocess.run([sys.executable, "-m", "fsnet.services", "train", "--data", str(data), "--out", str(out),
                              "--steps", "4"], capture_output=True, text=True, timeout=120, env=env)
     assert result.returncode == 3, result.stderr[-2000:]
     assert result.stderr.strip() == (f"error: {out} already holds a run: pass --resume to continue it, "

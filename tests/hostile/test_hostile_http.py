@@ -15,7 +15,7 @@ import time
 import httpx
 import pytest
 
-from shared.inference import PROBLEM_JSON, inputs
+from fsnet.shared.inference import PROBLEM_JSON, inputs
 from tests.services.test_infer_support import Running, infer_settings, multipart_parts, request_dict, running_server
 from tests.shared.test_inference_inputs import raw_png
 from tests.shared.test_inference_support import wait_for, write_checkpoint

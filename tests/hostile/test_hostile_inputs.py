@@ -9,9 +9,9 @@ import json
 import numpy as np
 import pytest
 
-from services.infer.service import InferenceService
-from shared.inference import InvalidInput, decode_request, parse_estimate_request
-from shared.inference.crop import training_crop
+from fsnet.services.infer.service import InferenceService
+from fsnet.shared.inference import InvalidInput, decode_request, parse_estimate_request
+from fsnet.shared.inference.crop import training_crop
 from tests.services.test_infer_support import infer_settings, request_dict, running_server
 from tests.shared.test_inference_support import tiny_factory, write_checkpoint
 

@@ -23,11 +23,11 @@ import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
-from shared.data import CropConfig
-from shared.inference import ModelIdentity, ModelLoadError, fsnet_factory, load_checkpoint_model
-from shared.inference.checkpoints import MAX_MODEL_JSON_BYTES, build_model
-from shared.messages.model import MAX_WEIGHTS_BYTES
-from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE
+from fsnet.shared.data import CropConfig
+from fsnet.shared.inference import ModelIdentity, ModelLoadError, fsnet_factory, load_checkpoint_model
+from fsnet.shared.inference.checkpoints import MAX_MODEL_JSON_BYTES, build_model
+from fsnet.shared.messages.model import MAX_WEIGHTS_BYTES
+from fsnet.shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE
 from tests.services.test_infer_support import infer_settings, request_dict, running_server
 from tests.shared.test_inference_support import wait_for
 

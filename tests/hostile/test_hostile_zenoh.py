@@ -15,8 +15,8 @@ import time
 import pytest
 import zenoh
 
-from shared.inference import fsnet_factory
-from shared.messages import (
+from fsnet.shared.inference import fsnet_factory
+from fsnet.shared.messages import (
     Frame,
     FrameMeta,
     MessageDecodeError,
@@ -25,8 +25,8 @@ from shared.messages import (
     encode_frame,
     encode_model_announcement,
 )
-from shared.messages.keys import ESTIMATE, model_weights_key, models_key
-from shared.security import (
+from fsnet.shared.messages.keys import ESTIMATE, model_weights_key, models_key
+from fsnet.shared.security import (
     AnnouncementRefused,
     SigningKey,
     VerifyKey,
@@ -34,8 +34,8 @@ from shared.security import (
     sign_announcement,
     verify_announcement,
 )
-from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
-from shared.transport import FRAMES_QOS, MODELS_QOS, ZenohSettings, declare_publisher, free_tcp_port, open_session
+from fsnet.shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
+from fsnet.shared.transport import FRAMES_QOS, MODELS_QOS, ZenohSettings, declare_publisher, free_tcp_port, open_session
 from tests.hostile.listeners import listening_sockets
 from tests.services.test_infer_support import (
     SIGNING_KEY,
@@ -47,7 +47,7 @@ from tests.services.test_infer_support import (
 from tests.services.test_infer_zenoh import frame_bytes
 from tests.shared.test_inference_support import wait_for, write_checkpoint
 
-FSNET = [sys.executable, "-m", "services"]
+FSNET = [sys.executable, "-m", "fsnet.services"]
 
 
 def client_session(endpoint: str) -> zenoh.Session:

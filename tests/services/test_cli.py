@@ -8,7 +8,7 @@ import sys
 import pytest
 from typer.testing import CliRunner
 
-from services.cli import app
+from fsnet.services.cli import app
 
 SUBCOMMANDS = [["render"], ["dataset"], ["train"], ["serve"], ["watch"], ["eval"], ["up"], ["router"], ["bench"],
                ["bench", "transport"], ["bench", "render"], ["bench", "model"], ["bench", "serve"], ["bench", "all"],
@@ -30,5 +30,5 @@ def test_every_subcommand_has_help(args):
 
 
 def test_console_script_runs():
-    out = subprocess.run([sys.executable, "-m", "services", "--help"], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-m", "fsnet.services", "--help"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and "fsnet" in out.stdout

@@ -7,11 +7,11 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from services.cli import app
-from services.infer.settings import InferSettings
-from services.up import UpPlan, child_commands
-from shared.inference.checkpoints import resolve_checkpoint
-from shared.inference.default_model import DEFAULT_MODEL_DIR
+from fsnet.services.cli import app
+from fsnet.services.infer.settings import InferSettings
+from fsnet.services.up import UpPlan, child_commands
+from fsnet.shared.inference.checkpoints import resolve_checkpoint
+from fsnet.shared.inference.default_model import DEFAULT_MODEL_DIR
 
 
 def test_the_default_model_is_the_shipped_one_from_an_empty_folder(tmp_path, monkeypatch, clean_fsnet_env):

@@ -12,10 +12,10 @@ import httpx
 import pytest
 from typer.testing import CliRunner
 
-from services.cli import app
-from shared.inference.default_model import DEFAULT_MODEL_DIR
-from shared.transport import free_tcp_port
-from tools.bench.serve import estimate_body, wait_ready
+from fsnet.services.cli import app
+from fsnet.shared.inference.default_model import DEFAULT_MODEL_DIR
+from fsnet.shared.transport import free_tcp_port
+from fsnet.tools.bench.serve import estimate_body, wait_ready
 
 
 @pytest.mark.parametrize("args, message", [
@@ -42,7 +42,7 @@ def test_fsnet_serve_runs_the_shipped_model_from_any_folder_and_stops_cleanly(tm
     port = free_tcp_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("FSNET_")}
     server = subprocess.Popen(
-        [sys.executable, "-m", "services", "serve", "--port", str(port), "--zenoh-listen",
+        [sys.executable, "-m", "fsnet.services", "serve", "--port", str(port), "--zenoh-listen",
          f"tcp/127.0.0.1:{free_tcp_port()}", "--no-watch", "--torch-threads", "1"],
         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shared.categories import CATEGORIES
-from shared.files import write_atomic
-from shared.geometry.boxes import box_corners_cam
-from shared.geometry.rotations import is_rotation_matrix, quaternion_xyzw_to_matrix
-from shared.inference import PROBLEM_JSON, load_checkpoint_model
-from shared.inference.crop import training_crop
-from shared.inference.images import decode_depth_png
-from shared.messages import REAL275_INTRINSICS, PoseEstimate
-from shared.train.checkpoint import CHECKPOINTS_DIR, LATEST, MODEL_WEIGHTS
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.files import write_atomic
+from fsnet.shared.geometry.boxes import box_corners_cam
+from fsnet.shared.geometry.rotations import is_rotation_matrix, quaternion_xyzw_to_matrix
+from fsnet.shared.inference import PROBLEM_JSON, load_checkpoint_model
+from fsnet.shared.inference.crop import training_crop
+from fsnet.shared.inference.images import decode_depth_png
+from fsnet.shared.messages import REAL275_INTRINSICS, PoseEstimate
+from fsnet.shared.train.checkpoint import CHECKPOINTS_DIR, LATEST, MODEL_WEIGHTS
 from tests.services.test_infer_support import (
     infer_settings,
     multipart_parts,

@@ -15,9 +15,9 @@ from hypothesis import HealthCheck, settings
 from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import content_type_conformance, status_code_conformance
 
-from services.infer.app import create_app
-from services.infer.service import InferenceService
-from services.infer.settings import InferSettings
+from fsnet.services.infer.app import create_app
+from fsnet.services.infer.service import InferenceService
+from fsnet.services.infer.settings import InferSettings
 from tests.services.test_infer_support import infer_settings, running_server
 from tests.shared.test_inference_support import write_checkpoint
 

@@ -17,17 +17,17 @@ import httpx
 import numpy as np
 import uvicorn
 
-from services.infer.app import create_app
-from services.infer.server import server_config
-from services.infer.service import InferenceService
-from services.infer.settings import InferSettings
-from shared.inference import ModelFactory
-from shared.inference.images import encode_color_png, encode_depth_png
-from shared.messages import REAL275_INTRINSICS
-from shared.security import generate_keypair
-from shared.transport import free_tcp_port
+from fsnet.services.infer.app import create_app
+from fsnet.services.infer.server import server_config
+from fsnet.services.infer.service import InferenceService
+from fsnet.services.infer.settings import InferSettings
+from fsnet.shared.inference import ModelFactory
+from fsnet.shared.inference.images import encode_color_png, encode_depth_png
+from fsnet.shared.messages import REAL275_INTRINSICS
+from fsnet.shared.security import generate_keypair
+from fsnet.shared.transport import free_tcp_port
+from fsnet.tools.bench.serve import synthetic_scene
 from tests.shared.test_inference_support import tiny_factory
-from tools.bench.serve import synthetic_scene
 
 #: The key pair of the tests' "trainer": servers built by :func:`infer_settings` trust its public half.
 SIGNING_KEY, VERIFY_KEY = generate_keypair()
@@ -115,7 +115,7 @@ def multipart_parts(body: dict[str, Any]) -> tuple[dict[str, str], dict[str, tup
 
 
 def test_request_dict_is_a_valid_request():
-    from shared.messages import EstimateRequest
+    from fsnet.shared.messages import EstimateRequest
 
     request = EstimateRequest.model_validate(request_dict(5, with_rgb=True))
     assert len(request.detections) == 5 and request.rgb is not None

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from shared.messages import (
+from fsnet.shared.messages import (
     REAL275_INTRINSICS,
     FrameMeta,
     ModelAnnouncement,
@@ -27,13 +27,13 @@ from shared.messages import (
     encode_model_announcement,
     make_frame,
 )
-from shared.messages.keys import ESTIMATE, model_weights_key, models_key
-from shared.security import sign_announcement
-from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
-from shared.transport import FRAMES_QOS, MODELS_QOS, ZenohSettings, declare_publisher, open_session
+from fsnet.shared.messages.keys import ESTIMATE, model_weights_key, models_key
+from fsnet.shared.security import sign_announcement
+from fsnet.shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
+from fsnet.shared.transport import FRAMES_QOS, MODELS_QOS, ZenohSettings, declare_publisher, open_session
+from fsnet.tools.bench.serve import synthetic_scene
 from tests.services.test_infer_support import SIGNING_KEY, infer_settings, request_dict, running_server, slow_factory
 from tests.shared.test_inference_support import wait_for, write_checkpoint
-from tools.bench.serve import synthetic_scene
 
 
 @pytest.fixture(scope="module")
@@ -175,7 +175,7 @@ def test_announced_models_are_fetched_checked_and_swapped_in(server, tmp_path):
 
 
 def test_fsnet_watch_shows_the_stream(server):
-    watch = subprocess.Popen([sys.executable, "-m", "services", "watch", "--duration", "3",
+    watch = subprocess.Popen([sys.executable, "-m", "fsnet.services", "watch", "--duration", "3",
                               "--zenoh-connect", server.zenoh_endpoint],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              env={"COLUMNS": "200", "PATH": ""})
@@ -199,7 +199,7 @@ def test_streaming_inference_on_frames_from_fsnet_render(tmp_path):
         session.declare_subscriber("fsnet/frames/render_test", frames_seen)
         session.declare_subscriber("fsnet/poses/render_test", poses)
         render = subprocess.run(
-            [sys.executable, "-m", "services", "render", "--frames", "3", "--fps", "4", "--source", "render_test",
+            [sys.executable, "-m", "fsnet.services", "render", "--frames", "3", "--fps", "4", "--source", "render_test",
              "--max-objects", "3", "--zenoh-connect", server.zenoh_endpoint],
             capture_output=True, text=True, timeout=180, env={**os.environ, "PYOPENGL_PLATFORM": "egl"})
         assert render.returncode == 0, render.stderr[-2000:]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import difflib
 import json
 
-from services.infer.openapi_snapshot import REGENERATE, SNAPSHOT, main
+from fsnet.services.infer.openapi_snapshot import REGENERATE, SNAPSHOT, main
 
 
 def test_the_committed_snapshot_is_the_live_schema(tmp_path):

@@ -18,11 +18,11 @@ import trimesh
 import zenoh
 from typer.testing import CliRunner
 
-from services.cli import app
-from shared.bop import BopReader, layout
-from shared.messages import Frame, decode_frame
-from shared.messages.keys import alive_key, frames_key
-from shared.transport import DecodingSubscriber, ZenohSettings, open_session
+from fsnet.services.cli import app
+from fsnet.shared.bop import BopReader, layout
+from fsnet.shared.messages import Frame, decode_frame
+from fsnet.shared.messages.keys import alive_key, frames_key
+from fsnet.shared.transport import DecodingSubscriber, ZenohSettings, open_session
 
 SMALL = ["--width", "160", "--height", "120"]
 
@@ -47,7 +47,7 @@ def test_fsnet_render_streams_frames_to_a_subscriber(free_port, clean_fsnet_env)
         tokens = session.liveliness().declare_subscriber(
             "fsnet/alive/render/**", lambda s: alive.append(f"{s.kind} {s.key_expr}"))
         proc = subprocess.run(
-            [sys.executable, "-m", "services", "render", "--source", "cam-test", "--frames", "4",
+            [sys.executable, "-m", "fsnet.services", "render", "--source", "cam-test", "--frames", "4",
              "--seed", "5", "--max-objects", "3", "--zenoh-mode", "peer", "--zenoh-connect", endpoint,
              *SMALL],
             capture_output=True, text=True, timeout=180)

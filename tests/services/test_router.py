@@ -8,12 +8,12 @@ import sys
 import threading
 import time
 
-from shared.transport import ZenohSettings, open_session
+from fsnet.shared.transport import ZenohSettings, open_session
 
 
 def test_clients_talk_through_the_router_and_it_stops_on_sigterm(free_port):
     endpoint = f"tcp/127.0.0.1:{free_port}"
-    proc = subprocess.Popen([sys.executable, "-m", "services", "router", "--zenoh-listen", endpoint],
+    proc = subprocess.Popen([sys.executable, "-m", "fsnet.services", "router", "--zenoh-listen", endpoint],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         for line in proc.stdout:

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from shared.model.checkpoint import load_model
-from shared.train.checkpoint import latest_checkpoint
-from shared.train.metrics import MetricsLog
+from fsnet.shared.model.checkpoint import load_model
+from fsnet.shared.train.checkpoint import latest_checkpoint
+from fsnet.shared.train.metrics import MetricsLog
 
-FSNET = [sys.executable, "-m", "services"]
+FSNET = [sys.executable, "-m", "fsnet.services"]
 SMALL_CAMERA = ["--width", "320", "--height", "240", "--fx", "300", "--fy", "300", "--cx", "159.5", "--cy", "119.5"]
 
 
@@ -88,7 +88,7 @@ def test_train_from_a_live_render_stream(tmp_path, free_port):
 def test_two_cpu_ranks_with_torchrun(tiny_dataset, tmp_path):
     out = tmp_path / "ddp"
     result = run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
-                  "-m", "services", "train", "--data", str(tiny_dataset), "--out", str(out), "--steps", "3",
+                  "-m", "fsnet.services", "train", "--data", str(tiny_dataset), "--out", str(out), "--steps", "3",
                   "--batch-size", "2", "--checkpoint-every", "3", "--device", "cpu", "--torch-threads", "1"],
                  timeout=400)
     assert result.returncode == 0, result.stderr[-3000:]

@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shared.messages.frame import Frame, decode_frame
-from shared.messages.keys import FRAMES_ALL, POSES_ALL
-from shared.messages.pose import PoseEstimate, decode_pose_estimate
-from shared.pipeline.supervisor import group_alive
-from shared.transport import DecodingSubscriber, ZenohSettings, free_tcp_port, open_session
+from fsnet.shared.messages.frame import Frame, decode_frame
+from fsnet.shared.messages.keys import FRAMES_ALL, POSES_ALL
+from fsnet.shared.messages.pose import PoseEstimate, decode_pose_estimate
+from fsnet.shared.pipeline.supervisor import group_alive
+from fsnet.shared.transport import DecodingSubscriber, ZenohSettings, free_tcp_port, open_session
 
 pytestmark = pytest.mark.slow
 
@@ -64,7 +64,7 @@ class Up:
     """`fsnet up` in its own process group, with its output collected on a thread."""
 
     def __init__(self, args: list[str], cwd: Path):
-        self.proc = subprocess.Popen([sys.executable, "-m", "services", "up", *args], cwd=cwd, text=True,
+        self.proc = subprocess.Popen([sys.executable, "-m", "fsnet.services", "up", *args], cwd=cwd, text=True,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
                                      env={**os.environ, "PYTHONPATH": os.getcwd(), "PYOPENGL_PLATFORM": "egl"})
         self.lines: list[str] = []

@@ -3,7 +3,7 @@
 Objects are their tight boxes, distractors the boxes of their meshes' bounds, the table a flat box
 at z = 0; each pixel shows the nearest hit of the ray through its centre. It is the analytic
 reference of the label tests (test_render_labels.py) and the toy backend that shows
-:class:`shared.render.FrameRenderer` works with any :class:`shared.render.Renderer`
+:class:`fsnet.shared.render.FrameRenderer` works with any :class:`fsnet.shared.render.Renderer`
 (test_render_renderer.py).
 """
 
@@ -13,9 +13,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from shared.geometry import make_transform
-from shared.render import RenderPasses, Scene, Silhouette, View
-from shared.render.regions import PixelRegion, canvas_region, image_region, object_region
+from fsnet.shared.geometry import make_transform
+from fsnet.shared.render import RenderPasses, Scene, Silhouette, View
+from fsnet.shared.render.regions import PixelRegion, canvas_region, image_region, object_region
 
 
 def pixel_rays(K: np.ndarray, region: PixelRegion) -> np.ndarray:
@@ -44,7 +44,7 @@ def _rgb8(rgb: tuple[float, ...]) -> np.ndarray:
 
 
 class BoxRenderer:
-    """A :class:`shared.render.Renderer` that draws every shape as its box."""
+    """A :class:`fsnet.shared.render.Renderer` that draws every shape as its box."""
 
     def render(self, scene: Scene, view: View, silhouettes: bool = True,
                on_depth: Callable[[np.ndarray], None] | None = None) -> RenderPasses:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from shared.augment import (
+from fsnet.shared.augment import (
     DEFAULT_CAGE_RULES,
     CageDeformation,
     CageRule,
@@ -15,8 +15,8 @@ from shared.augment import (
     points_cam_to_obj,
     sample_cage_deformations,
 )
-from shared.categories import CATEGORIES, category_index, mean_size_m
-from shared.geometry import random_rotations
+from fsnet.shared.categories import CATEGORIES, category_index, mean_size_m
+from fsnet.shared.geometry import random_rotations
 
 ALWAYS = DeformConfig(probability=1.0)
 #: Per category, a shape whose widest sections are where the rules assume (see cage_rules.py).

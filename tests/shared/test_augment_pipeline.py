@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from shared.augment import (
+from fsnet.shared.augment import (
     AugmentConfig,
     BatchAugmenter,
     DeformConfig,
@@ -19,12 +19,12 @@ from shared.augment import (
     points_obj_to_cam,
     sample_rigid_perturbations,
 )
-from shared.categories import CATEGORIES
-from shared.data import SampleConfig, collate, samples_from_frame
-from shared.data.synthetic import table_scene
-from shared.geometry import axis_angle_to_matrix as axis_angle_to_matrix_np
-from shared.geometry import geodesic_angle_deg
-from shared.messages import Intrinsics
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.data import SampleConfig, collate, samples_from_frame
+from fsnet.shared.data.synthetic import table_scene
+from fsnet.shared.geometry import axis_angle_to_matrix as axis_angle_to_matrix_np
+from fsnet.shared.geometry import geodesic_angle_deg
+from fsnet.shared.messages import Intrinsics
 from tests.shared.test_augment_cage import assert_tight_box, box_surface, posed_batch
 
 NO_JITTER = PointJitterConfig(sigma_m=0.0)

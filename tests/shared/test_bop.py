@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shared.bop import BopReader, ObjectMapping, layout, load_category_map, read_bop_frames
-from shared.bop.dataset import write_dataset
-from shared.bop.files import write_bop_json, write_png_atomic
-from shared.bop.writer import DATASET_MARKER, BopWriter, DatasetFolderError, DatasetMismatchError
-from shared.categories import CATEGORIES
-from shared.geometry import box_corners_cam, quaternion_xyzw_to_matrix
-from shared.messages import REAL275_INTRINSICS
-from shared.render import (
+from fsnet.shared.bop import BopReader, ObjectMapping, layout, load_category_map, read_bop_frames
+from fsnet.shared.bop.dataset import write_dataset
+from fsnet.shared.bop.files import write_bop_json, write_png_atomic
+from fsnet.shared.bop.writer import DATASET_MARKER, BopWriter, DatasetFolderError, DatasetMismatchError
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.geometry import box_corners_cam, quaternion_xyzw_to_matrix
+from fsnet.shared.messages import REAL275_INTRINSICS
+from fsnet.shared.render import (
     DepthNoiseConfig,
     FrameRenderer,
     FrameSeeds,
@@ -25,7 +25,7 @@ from shared.render import (
     contact_sheet,
     scaled_intrinsics,
 )
-from shared.shapes import ShapeSource
+from fsnet.shared.shapes import ShapeSource
 
 INTR = scaled_intrinsics(REAL275_INTRINSICS, 160, 120)
 GENERATION = {"seed": 1, "note": "test"}

@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.augment import CageRule, DeformConfig
-from shared.augment.cage_rules import CAGE_RULES, register_cage_rule
-from shared.categories import (
+from fsnet.shared.augment import CageRule, DeformConfig
+from fsnet.shared.augment.cage_rules import CAGE_RULES, register_cage_rule
+from fsnet.shared.categories import (
     CATEGORIES,
     CATEGORY_SPECS,
     CategorySpec,
@@ -21,10 +21,10 @@ from shared.categories import (
     mean_size_m,
     register_category,
 )
-from shared.messages import ObjectAnnotation
-from shared.render import FrameRenderer, FrameSeeds, PyrenderBackend, SceneConfig, SceneSampler
-from shared.shapes import SHAPE_FAMILIES, ShapeSource, make_procedural_shape, register_shape_family
-from shared.shapes.solids import extrude_convex, rectangle
+from fsnet.shared.messages import ObjectAnnotation
+from fsnet.shared.render import FrameRenderer, FrameSeeds, PyrenderBackend, SceneConfig, SceneSampler
+from fsnet.shared.shapes import SHAPE_FAMILIES, ShapeSource, make_procedural_shape, register_shape_family
+from fsnet.shared.shapes.solids import extrude_convex, rectangle
 from tests.shared.test_augment_cage import assert_tight_box, deform, posed_batch
 from tests.shared.test_render_frames import INTR, check_labels_against_pixels
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from shared.train.checkpoint import (
+from fsnet.shared.train.checkpoint import (
     CHECKPOINTS_DIR,
     CheckpointError,
     latest_checkpoint,
@@ -98,7 +98,7 @@ def test_missing_and_incomplete_checkpoints(tmp_path):
 
 _WRITER = textwrap.dedent("""
     import sys, torch
-    from shared.train.checkpoint import save_checkpoint
+    from fsnet.shared.train.checkpoint import save_checkpoint
     torch.manual_seed(0)
     model = torch.nn.Linear(256, 256)
     step = 0

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from shared.augment.rigid import RigidPerturbConfig
-from shared.config import Config
-from shared.data import CropConfig
-from shared.data.samples import SampleConfig
-from shared.model.config import FSNetConfig
-from shared.train.config import OptimConfig, TrainConfig
-from shared.train.presets import TRAIN_PRESETS
+from fsnet.shared.augment.rigid import RigidPerturbConfig
+from fsnet.shared.config import Config
+from fsnet.shared.data import CropConfig
+from fsnet.shared.data.samples import SampleConfig
+from fsnet.shared.model.config import FSNetConfig
+from fsnet.shared.train.config import OptimConfig, TrainConfig
+from fsnet.shared.train.presets import TRAIN_PRESETS
 
 DEFAULT_MODEL_JSON = Path(__file__).resolve().parents[2] / "models" / "default" / "model.json"
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from shared.categories import CATEGORIES, MEAN_SIZE_M, is_symmetric
-from shared.messages import REAL275_INTRINSICS
+from fsnet.shared.categories import CATEGORIES, MEAN_SIZE_M, is_symmetric
+from fsnet.shared.messages import REAL275_INTRINSICS
 
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "conventions.md").read_text()
 

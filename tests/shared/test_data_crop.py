@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.data import CropConfig, ObjectPoints, SkipReason, crop_object, object_points, windowed_points
-from shared.data.crop import window_radius_m
-from shared.geometry import intrinsics_matrix, pixel_grid, project_points
+from fsnet.shared.data import CropConfig, ObjectPoints, SkipReason, crop_object, object_points, windowed_points
+from fsnet.shared.data.crop import window_radius_m
+from fsnet.shared.geometry import intrinsics_matrix, pixel_grid, project_points
 
 H, W = 120, 160
 K = intrinsics_matrix(150.0, 140.0, 79.5, 59.5)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from shared.data import (
+from fsnet.shared.data import (
     BatchPrefetcher,
     EmptyReplayBufferError,
     ObjectSample,
@@ -18,9 +18,9 @@ from shared.data import (
     SkipReason,
     collate,
 )
-from shared.data.synthetic import table_scene
-from shared.messages import FrameMeta, Intrinsics, ObjectAnnotation
-from shared.messages.frame import Frame, make_frame
+from fsnet.shared.data.synthetic import table_scene
+from fsnet.shared.messages import FrameMeta, Intrinsics, ObjectAnnotation
+from fsnet.shared.messages.frame import Frame, make_frame
 
 TINY = Intrinsics(fx=10.0, fy=10.0, cx=3.5, cy=3.5, width=8, height=8)
 GUARD_S = 30.0  # liveness guard only: a correct buffer finishes in milliseconds

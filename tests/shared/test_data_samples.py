@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from shared.categories import CATEGORIES
-from shared.data import (
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.data import (
     BATCH_KEYS,
     BoxJitterConfig,
     ObjectSample,
@@ -23,9 +23,9 @@ from shared.data import (
     object_sample,
     samples_from_frame,
 )
-from shared.data.synthetic import table_scene
-from shared.messages import Intrinsics
-from shared.messages.frame import make_frame
+from fsnet.shared.data.synthetic import table_scene
+from fsnet.shared.messages import Intrinsics
+from fsnet.shared.messages.frame import make_frame
 
 # Half the REAL275 camera: the same field of view at a quarter of the pixels (faster tests).
 CAMERA = Intrinsics(fx=295.5, fy=295.08, cx=161.26, cy=122.06, width=320, height=240)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.data.synthetic import BoxObject, render_boxes, table_scene
-from shared.geometry import bbox_xyxy_from_mask, depth_to_points, project_points
-from shared.messages import Intrinsics
+from fsnet.shared.data.synthetic import BoxObject, render_boxes, table_scene
+from fsnet.shared.geometry import bbox_xyxy_from_mask, depth_to_points, project_points
+from fsnet.shared.messages import Intrinsics
 
 CAMERA = Intrinsics(fx=295.5, fy=295.08, cx=161.26, cy=122.06, width=320, height=240)
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.messages import (
+from fsnet.shared.messages import (
     EstimateMeta,
     EstimateRequest,
     FrameMeta,

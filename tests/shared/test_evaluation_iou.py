@@ -7,10 +7,10 @@ import pytest
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
-from shared.evaluation.box_iou import box_intersection_volume_m3, box_iou_3d
-from shared.evaluation.legacy_iou import camera_aabb_iou, nocs_legacy_iou
-from shared.evaluation.symmetric_iou import symmetric_box_iou_3d, y_rotation
-from shared.geometry import axis_angle_to_matrix, random_rotations
+from fsnet.shared.evaluation.box_iou import box_intersection_volume_m3, box_iou_3d
+from fsnet.shared.evaluation.legacy_iou import camera_aabb_iou, nocs_legacy_iou
+from fsnet.shared.evaluation.symmetric_iou import symmetric_box_iou_3d, y_rotation
+from fsnet.shared.geometry import axis_angle_to_matrix, random_rotations
 from tests.common import assert_close
 
 I3 = np.eye(3)

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from shared.evaluation import PoseEvaluator, object_errors, object_symmetric
-from shared.evaluation.curves import average_precision
-from shared.evaluation.symmetric_iou import y_rotation
-from shared.geometry import axis_angle_to_matrix, random_rotations
-from shared.messages import ObjectAnnotation, failed_object_pose, object_pose
+from fsnet.shared.evaluation import PoseEvaluator, object_errors, object_symmetric
+from fsnet.shared.evaluation.curves import average_precision
+from fsnet.shared.evaluation.symmetric_iou import y_rotation
+from fsnet.shared.geometry import axis_angle_to_matrix, random_rotations
+from fsnet.shared.messages import ObjectAnnotation, failed_object_pose, object_pose
 
 I3 = np.eye(3)
 T0 = np.array([0.05, -0.02, 0.8])

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shared.evaluation import PoseEvaluator
-from shared.evaluation.evaluate import add_frame, evaluate_frames
-from shared.evaluation.overlay import (
+from fsnet.shared.evaluation import PoseEvaluator
+from fsnet.shared.evaluation.evaluate import add_frame, evaluate_frames
+from fsnet.shared.evaluation.overlay import (
     GT_COLOUR,
     PRED_COLOUR,
     X_COLOUR,
@@ -21,9 +21,9 @@ from shared.evaluation.overlay import (
     _clip_near,
     draw_overlay,
 )
-from shared.evaluation.report import write_report
-from shared.geometry import axis_angle_to_matrix
-from shared.messages import (
+from fsnet.shared.evaluation.report import write_report
+from fsnet.shared.geometry import axis_angle_to_matrix
+from fsnet.shared.messages import (
     FrameMeta,
     Intrinsics,
     ObjectAnnotation,

@@ -1,4 +1,4 @@
-"""shared.files: a write lands whole or not at all, under a per-process temporary name, fsync'd."""
+"""fsnet.shared.files: a write lands whole or not at all, under a per-process temporary name, fsync'd."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import stat
 
 import pytest
 
-from shared.files import write_atomic, write_json_atomic
+from fsnet.shared.files import write_atomic, write_json_atomic
 
 
 def test_content_lands_whole_and_replaces_the_old_file(tmp_path):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.geometry import (
+from fsnet.shared.geometry import (
     axis_angle_to_matrix,
     backproject_pixels,
     bbox_pixel_slices,

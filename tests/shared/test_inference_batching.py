@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from shared.categories import CATEGORIES
-from shared.inference import (
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.inference import (
     DeadlineExceeded,
     Estimator,
     InferenceMetrics,
@@ -22,12 +22,12 @@ from shared.inference import (
     Overloaded,
     load_checkpoint_model,
 )
-from shared.inference.batcher import fit_points
-from shared.inference.crop import training_crop
-from shared.inference.inputs import DecodedFrame, ObjectQuery
-from shared.messages import REAL275_INTRINSICS
+from fsnet.shared.inference.batcher import fit_points
+from fsnet.shared.inference.crop import training_crop
+from fsnet.shared.inference.inputs import DecodedFrame, ObjectQuery
+from fsnet.shared.messages import REAL275_INTRINSICS
+from fsnet.tools.bench.serve import synthetic_scene
 from tests.shared.test_inference_support import N_POINTS, tiny_factory, write_checkpoint
-from tools.bench.serve import synthetic_scene
 
 
 class GatedModel:

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from shared.data import CropConfig
-from shared.inference import (
+from fsnet.shared.data import CropConfig
+from fsnet.shared.inference import (
     InferenceMetrics,
     ModelLoadError,
     ModelRegistry,
@@ -20,9 +20,9 @@ from shared.inference import (
     load_checkpoint_model,
     resolve_checkpoint,
 )
-from shared.inference.checkpoints import checkpoint_version
-from shared.inference.reload import CheckpointWatcher
-from shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
+from fsnet.shared.inference.checkpoints import checkpoint_version
+from fsnet.shared.inference.reload import CheckpointWatcher
+from fsnet.shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
 from tests.shared.test_inference_support import N_POINTS, tiny_factory, tiny_model_json, wait_for, write_checkpoint
 
 SHIPPED = Path(__file__).resolve().parents[2] / "models" / "default"
@@ -136,7 +136,7 @@ def test_an_edit_of_model_json_alone_is_loaded_and_an_unchanged_one_is_not(tmp_p
         event = registry.last_event
         (checkpoint / MODEL_JSON).write_text(json.dumps(described))  # the same bytes, a new mtime for the watcher
         os.utime(checkpoint / MODEL_JSON, ns=(1, 1))
-        with caplog.at_level(logging.DEBUG, logger="shared.inference.registry"):
+        with caplog.at_level(logging.DEBUG, logger="fsnet.shared.inference.registry"):
             watcher.poll()
             assert registry.wait_idle(60)
         assert "is the model already served" in caplog.text  # loaded, recognised, not warmed nor swapped

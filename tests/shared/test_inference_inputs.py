@@ -12,8 +12,14 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shared.inference import BadInput, InvalidInput, decode_frame_objects, parse_estimate_meta, parse_estimate_request
-from shared.inference.images import (
+from fsnet.shared.inference import (
+    BadInput,
+    InvalidInput,
+    decode_frame_objects,
+    parse_estimate_meta,
+    parse_estimate_request,
+)
+from fsnet.shared.inference.images import (
     ImageTooLarge,
     b64decode,
     check_color_image,
@@ -21,9 +27,9 @@ from shared.inference.images import (
     decode_depth_png,
     encode_depth_png,
 )
-from shared.inference.inputs import decode_request
-from shared.messages import REAL275_INTRINSICS, FrameMeta, ObjectAnnotation, make_frame
-from shared.messages.pose import NO_DETECTIONS
+from fsnet.shared.inference.inputs import decode_request
+from fsnet.shared.messages import REAL275_INTRINSICS, FrameMeta, ObjectAnnotation, make_frame
+from fsnet.shared.messages.pose import NO_DETECTIONS
 
 W, H = 64, 48
 INTR = {"fx": 60.0, "fy": 60.0, "cx": 31.5, "cy": 23.5, "width": W, "height": H}

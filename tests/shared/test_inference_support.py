@@ -16,10 +16,10 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from shared.categories import CATEGORIES, MEAN_SIZE_M
-from shared.geometry.rotations import is_rotation_matrix
-from shared.inference import ModelIdentity, ModelInfo, TorchPoseModel
-from shared.train.checkpoint import save_checkpoint
+from fsnet.shared.categories import CATEGORIES, MEAN_SIZE_M
+from fsnet.shared.geometry.rotations import is_rotation_matrix
+from fsnet.shared.inference import ModelIdentity, ModelInfo, TorchPoseModel
+from fsnet.shared.train.checkpoint import save_checkpoint
 
 N_POINTS = 64
 
@@ -86,7 +86,7 @@ def write_checkpoint(run_dir: Path, step: int, seed: int, hidden: int = 32, n_po
 
 
 def test_tiny_model_follows_the_fsnet_interface(tmp_path):
-    from shared.inference import load_checkpoint_model
+    from fsnet.shared.inference import load_checkpoint_model
 
     model = load_checkpoint_model(write_checkpoint(tmp_path, 5, seed=1), tiny_factory)
     assert model.info.version == f"{tmp_path.name}-step000005" and model.info.n_points == N_POINTS

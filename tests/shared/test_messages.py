@@ -8,8 +8,8 @@ import struct
 import numpy as np
 import pytest
 
-from shared.geometry import box_corners_cam, quaternion_xyzw_to_matrix, random_rotations
-from shared.messages import (
+from fsnet.shared.geometry import box_corners_cam, quaternion_xyzw_to_matrix, random_rotations
+from fsnet.shared.messages import (
     REAL275_INTRINSICS,
     EstimateRequest,
     FrameMeta,
@@ -31,10 +31,10 @@ from shared.messages import (
     make_frame,
     object_pose,
 )
-from shared.messages.envelope import MAGIC, decode_envelope, encode_envelope
-from shared.messages.keys import frames_key, models_key, poses_key
+from fsnet.shared.messages.envelope import MAGIC, decode_envelope, encode_envelope
+from fsnet.shared.messages.keys import frames_key, models_key, poses_key
+from fsnet.tools.bench.transport import synthetic_frame
 from tests.common import assert_close
-from tools.bench.transport import synthetic_frame
 
 
 def small_meta(**kw) -> FrameMeta:

@@ -8,7 +8,7 @@ import json
 import pytest
 import torch
 
-from shared.model import FSNetConfig, preset_config
+from fsnet.shared.model import FSNetConfig, preset_config
 
 BASE = preset_config("cpu")
 POINTNET = dataclasses.replace(BASE, encoder=dataclasses.replace(BASE.encoder, kind="pointnet"))

@@ -10,7 +10,7 @@ import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
-from shared.model import (
+from fsnet.shared.model import (
     EncoderConfig,
     FSNet,
     FSNetConfig,
@@ -24,8 +24,8 @@ from shared.model import (
     representation_forms,
     save_model,
 )
-from shared.model.checkpoint import check_tensors
-from shared.model.synthetic import synthetic_batch
+from fsnet.shared.model.checkpoint import check_tensors
+from fsnet.shared.model.synthetic import synthetic_batch
 
 
 @pytest.fixture(scope="module")

@@ -9,18 +9,18 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from shared.geometry.rotations import random_rotations
-from shared.model.gcn3d import build_hierarchy, pool_features
-from shared.model.gcn_ops import (
+from fsnet.shared.geometry.rotations import random_rotations
+from fsnet.shared.model.gcn3d import build_hierarchy, pool_features
+from fsnet.shared.model.gcn_ops import (
     gcn_aggregate,
     gcn_aggregate_reference,
     knn_indices,
     native_available,
     neighbour_directions,
 )
-from shared.model.native import unavailable_reason
-from shared.model.presets import cpu_config
-from shared.model.synthetic import synthetic_batch
+from fsnet.shared.model.native import unavailable_reason
+from fsnet.shared.model.presets import cpu_config
+from fsnet.shared.model.synthetic import synthetic_batch
 from tests.common import assert_close
 
 BACKENDS = ["torch", pytest.param("native", marks=pytest.mark.skipif(not native_available(),
@@ -202,7 +202,7 @@ def test_bfloat16_takes_the_torch_kernels():
 
 
 def test_kernel_loader_falls_back_without_a_compiler(monkeypatch, tmp_path):
-    import shared.model.native as native
+    import fsnet.shared.model.native as native
 
     monkeypatch.setattr(native, "_loaded", None)
     monkeypatch.setattr(native, "_failed", None)

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from shared.geometry.rotations import is_rotation_matrix, rotation_error_deg
-from shared.model import FSNet, FSNetConfig, HeadsConfig, RotationConfig, preset_config
-from shared.model.losses import chamfer_distance
-from shared.model.selection import select_object_points
-from shared.model.synthetic import synthetic_batch
+from fsnet.shared.geometry.rotations import is_rotation_matrix, rotation_error_deg
+from fsnet.shared.model import FSNet, FSNetConfig, HeadsConfig, RotationConfig, preset_config
+from fsnet.shared.model.losses import chamfer_distance
+from fsnet.shared.model.selection import select_object_points
+from fsnet.shared.model.synthetic import synthetic_batch
 from tests.common import assert_close
 
 

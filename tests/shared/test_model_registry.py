@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from shared.geometry import rotations as npr
-from shared.model import (
+from fsnet.shared.geometry import rotations as npr
+from fsnet.shared.model import (
     REPRESENTATIONS,
     FSNetConfig,
     HeadsConfig,
@@ -23,8 +23,8 @@ from shared.model import (
     representation_forms,
     save_model,
 )
-from shared.model.rotation_ops import nearest_rotation, symmetric_canonical_rotation
-from shared.model.synthetic import synthetic_batch
+from fsnet.shared.model.rotation_ops import nearest_rotation, symmetric_canonical_rotation
+from fsnet.shared.model.synthetic import synthetic_batch
 
 SYMMETRIC = torch.tensor([True, True, False, True, False, False])  # bottle bowl camera can laptop mug
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from shared.geometry import rotations as npr
-from shared.model.config import RotationConfig
-from shared.model.representations import fvr_frame, make_representation, representation_forms
-from shared.model.rotation_ops import (
+from fsnet.shared.geometry import rotations as npr
+from fsnet.shared.model.config import RotationConfig
+from fsnet.shared.model.representations import fvr_frame, make_representation, representation_forms
+from fsnet.shared.model.rotation_ops import (
     axis_angle_to_matrix,
     euler_zyx_to_matrix,
     matrix_to_axis_angle,
@@ -230,7 +230,7 @@ def test_fvr_start_points_are_used():
 
 
 def test_invalid_representation_configs_are_refused():
-    from shared.model.config import FSNetConfig
+    from fsnet.shared.model.config import FSNetConfig
 
     with pytest.raises(ValueError, match="joint"):
         FSNetConfig(rotation=RotationConfig(name="matrix", decoupled=True))

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from shared.categories import CATEGORIES
-from shared.geometry import bbox_xyxy_from_mask, box_corners_cam, project_points
-from shared.messages import REAL275_INTRINSICS, encode_frame
-from shared.render import (
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.geometry import bbox_xyxy_from_mask, box_corners_cam, project_points
+from fsnet.shared.messages import REAL275_INTRINSICS, encode_frame
+from fsnet.shared.render import (
     DepthNoiseConfig,
     FrameRenderer,
     FrameSeeds,
@@ -24,8 +24,8 @@ from shared.render import (
     check_render_intrinsics,
     scaled_intrinsics,
 )
-from shared.render.placement import footprint_radius_m
-from shared.shapes import ShapeSource
+from fsnet.shared.render.placement import footprint_radius_m
+from fsnet.shared.shapes import ShapeSource
 
 INTR = scaled_intrinsics(REAL275_INTRINSICS, 160, 120)
 

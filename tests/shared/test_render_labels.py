@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from shared.geometry import axis_angle_to_matrix, bbox_xyxy_from_mask, invert_transform, make_transform
-from shared.messages import REAL275_INTRINSICS
-from shared.render import (
+from fsnet.shared.geometry import axis_angle_to_matrix, bbox_xyxy_from_mask, invert_transform, make_transform
+from fsnet.shared.messages import REAL275_INTRINSICS
+from fsnet.shared.render import (
     Camera,
     Light,
     Material,
@@ -28,9 +28,9 @@ from shared.render import (
     View,
     scaled_intrinsics,
 )
-from shared.render.labels import annotate_objects
-from shared.render.regions import image_region
-from shared.shapes import ObjectShape
+from fsnet.shared.render.labels import annotate_objects
+from fsnet.shared.render.regions import image_region
+from fsnet.shared.shapes import ObjectShape
 from tests.common import assert_close
 from tests.shared.box_renderer import pixel_rays, ray_box_depth
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.messages import REAL275_INTRINSICS
-from shared.render import DepthNoiseConfig, apply_depth_noise
+from fsnet.shared.messages import REAL275_INTRINSICS
+from fsnet.shared.render import DepthNoiseConfig, apply_depth_noise
 
 K = REAL275_INTRINSICS.matrix()
 H, W = REAL275_INTRINSICS.height, REAL275_INTRINSICS.width

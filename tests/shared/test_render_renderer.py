@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from shared.categories import CATEGORIES
-from shared.geometry import bbox_xyxy_from_mask, make_transform
-from shared.messages import REAL275_INTRINSICS, encode_frame
-from shared.render import (
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.geometry import bbox_xyxy_from_mask, make_transform
+from fsnet.shared.messages import REAL275_INTRINSICS, encode_frame
+from fsnet.shared.render import (
     Camera,
     DepthNoiseConfig,
     FrameRenderer,
@@ -28,7 +28,7 @@ from shared.render import (
     View,
     scaled_intrinsics,
 )
-from shared.shapes import ObjectShape, ShapeSource
+from fsnet.shared.shapes import ObjectShape, ShapeSource
 from tests.common import assert_close
 from tests.shared.box_renderer import BoxRenderer
 

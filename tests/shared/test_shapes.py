@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from shared.categories import CATEGORIES, mean_size_m
-from shared.shapes import (
+from fsnet.shared.categories import CATEGORIES, mean_size_m
+from fsnet.shared.shapes import (
     ShapeSource,
     UserMeshError,
     instance_seed,
@@ -18,11 +18,11 @@ from shared.shapes import (
     make_procedural_shape,
     seed_split,
 )
-from shared.shapes.bottle import bottle_profile, sample_bottle_params
-from shared.shapes.bowl import sample_bowl_params
-from shared.shapes.can import can_profile, sample_can_params
-from shared.shapes.mug import sample_mug_params
-from shared.shapes.vessel import vessel_profile
+from fsnet.shared.shapes.bottle import bottle_profile, sample_bottle_params
+from fsnet.shared.shapes.bowl import sample_bowl_params
+from fsnet.shared.shapes.can import can_profile, sample_can_params
+from fsnet.shared.shapes.mug import sample_mug_params
+from fsnet.shared.shapes.vessel import vessel_profile
 
 SEEDS = range(40)
 

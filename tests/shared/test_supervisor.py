@@ -9,7 +9,7 @@ import sys
 import textwrap
 import time
 
-from shared.pipeline.supervisor import Supervisor, group_alive
+from fsnet.shared.pipeline.supervisor import Supervisor, group_alive
 
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
 # A child that ignores SIGTERM and starts a grandchild: the worst case for clean shutdown.
@@ -54,7 +54,7 @@ def test_exited_reports_codes_and_restart_counts(tmp_path):
 def test_children_die_with_a_killed_supervisor(tmp_path):
     script = textwrap.dedent(f"""
         import sys, time
-        from shared.pipeline.supervisor import Supervisor
+        from fsnet.shared.pipeline.supervisor import Supervisor
         sup = Supervisor()
         child = sup.start("sleeper", {SLEEPER!r})
         print(child.pid, flush=True)

@@ -8,18 +8,18 @@ import numpy as np
 import pytest
 import torch
 
-from shared.data.replay import ReplayBuffer
-from shared.data.synthetic import table_scene
-from shared.messages.common import Intrinsics
-from shared.model.checkpoint import ModelCheckpointError, load_model
-from shared.model.presets import preset_config
-from shared.train.checkpoint import latest_checkpoint, load_checkpoint
-from shared.train.config import TrainConfig
-from shared.train.distributed import DistInfo
-from shared.train.loop import TRAIN_CONFIG_JSON, Trainer
-from shared.train.metrics import METRICS_CSV, MetricsLog
-from shared.train.presets import preset_train_defaults
-from shared.train.sources import BatchSource
+from fsnet.shared.data.replay import ReplayBuffer
+from fsnet.shared.data.synthetic import table_scene
+from fsnet.shared.messages.common import Intrinsics
+from fsnet.shared.model.checkpoint import ModelCheckpointError, load_model
+from fsnet.shared.model.presets import preset_config
+from fsnet.shared.train.checkpoint import latest_checkpoint, load_checkpoint
+from fsnet.shared.train.config import TrainConfig
+from fsnet.shared.train.distributed import DistInfo
+from fsnet.shared.train.loop import TRAIN_CONFIG_JSON, Trainer
+from fsnet.shared.train.metrics import METRICS_CSV, MetricsLog
+from fsnet.shared.train.presets import preset_train_defaults
+from fsnet.shared.train.sources import BatchSource
 
 INTRINSICS = Intrinsics(fx=300.0, fy=300.0, cx=159.5, cy=119.5, width=320, height=240)
 CPU = DistInfo(rank=0, world_size=1, local_rank=0, device=torch.device("cpu"), backend=None)
@@ -102,8 +102,8 @@ def test_loss_falls_on_a_small_fixed_set(tmp_path, frames):
 
 
 def test_periodic_validation_writes_errors_per_category(tmp_path, frames):
-    from shared.data.samples import samples_from_frame
-    from shared.train.validation import VAL_CSV, Validator
+    from fsnet.shared.data.samples import samples_from_frame
+    from fsnet.shared.train.validation import VAL_CSV, Validator
 
     config, source = small_run(frames, steps=4)
     config = dataclasses.replace(config, val_every=2)

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from shared.messages import Frame, decode_frame, encode_frame
-from shared.messages.keys import frames_key
-from shared.settings import SettingsError, load_settings
-from shared.transport import FRAMES_QOS, DecodingSubscriber, ZenohSettings, declare_publisher, open_session
-from shared.transport.session import zenoh_config
-from tools.bench.transport import synthetic_frame
+from fsnet.shared.messages import Frame, decode_frame, encode_frame
+from fsnet.shared.messages.keys import frames_key
+from fsnet.shared.settings import SettingsError, load_settings
+from fsnet.shared.transport import FRAMES_QOS, DecodingSubscriber, ZenohSettings, declare_publisher, open_session
+from fsnet.shared.transport.session import zenoh_config
+from fsnet.tools.bench.transport import synthetic_frame
 
 
 def wait_until(predicate, timeout_s: float = 10.0) -> bool:
@@ -141,8 +141,8 @@ def test_port_in_use_is_a_clear_error(free_port):
 def test_zenoh_config_file_values_stay_unless_a_setting_names_them(tmp_path):
     import json
 
-    from shared.settings import load_settings
-    from shared.transport.session import LOOPBACK_LISTEN, zenoh_config
+    from fsnet.shared.settings import load_settings
+    from fsnet.shared.transport.session import LOOPBACK_LISTEN, zenoh_config
 
     path = tmp_path / "zenoh.json5"
     path.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.2:7999"] } }')
@@ -161,9 +161,9 @@ def test_zenoh_config_file_values_stay_unless_a_setting_names_them(tmp_path):
 
 def test_every_service_settings_class_keeps_the_zenoh_validation(clean_fsnet_env, tmp_path):
     """A subclass validator named like one of ZenohSettings' replaced it: FSNET_ZENOH_CONNECT failed in fsnet train."""
-    from services.infer.settings import InferSettings
-    from services.render.settings import RenderSettings
-    from services.train.settings import TrainSettings
+    from fsnet.services.infer.settings import InferSettings
+    from fsnet.services.render.settings import RenderSettings
+    from fsnet.services.train.settings import TrainSettings
 
     clean_fsnet_env.setenv("FSNET_ZENOH_CONNECT", "tcp/127.0.0.1:7447,tcp/127.0.0.1:7448")
     extra = {TrainSettings: {"subscribe": "fsnet/frames/**"}}

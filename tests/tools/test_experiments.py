@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from shared.geometry.rotations import axis_angle_to_matrix
-from tools.experiments import ablation, data_size, fvr_search, publish, rotations
-from tools.experiments.config import DataPaths, ExperimentSettings, RunSpec
-from tools.experiments.data import load_training_frames, scene_subset
-from tools.experiments.figures import compact_figures, mean_std
-from tools.experiments.runner import (
+from fsnet.shared.geometry.rotations import axis_angle_to_matrix
+from fsnet.tools.experiments import ablation, data_size, fvr_search, publish, rotations
+from fsnet.tools.experiments.config import DataPaths, ExperimentSettings, RunSpec
+from fsnet.tools.experiments.data import load_training_frames, scene_subset
+from fsnet.tools.experiments.figures import compact_figures, mean_std
+from fsnet.tools.experiments.runner import (
     RESULT_JSON,
     TIMING_JSON,
     ExperimentInterrupted,
@@ -33,7 +33,7 @@ from tools.experiments.runner import (
     run_dir,
     run_specs,
 )
-from tools.results_doc import write_results_doc
+from fsnet.tools.results_doc import write_results_doc
 
 ROOT = Path(__file__).resolve().parents[2]
 CAMERA = ["--width", "160", "--height", "120", "--fx", "150", "--fy", "150", "--cx", "79.5", "--cy", "59.5"]
@@ -43,7 +43,7 @@ SMOKE = rotations.BUDGETS["smoke"]
 @pytest.fixture(scope="module")
 def bop(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("bop") / "data"
-    result = subprocess.run([sys.executable, "-m", "services", "dataset", "--out", str(out), "--split", "train",
+    result = subprocess.run([sys.executable, "-m", "fsnet.services", "dataset", "--out", str(out), "--split", "train",
                              "--scenes", "2", "--frames-per-scene", "1", "--seed", "3", *CAMERA],
                             capture_output=True, text=True, timeout=120, env={**os.environ, "PYOPENGL_PLATFORM": "egl"})
     assert result.returncode == 0, result.stderr[-2000:]
@@ -146,7 +146,7 @@ def test_scene_subsets_are_sized_nested_and_seeded():
 
 
 def test_compact_figures_recompute_the_papers_extra_thresholds_from_the_objects():
-    from shared.evaluation import PoseEvaluator
+    from fsnet.shared.evaluation import PoseEvaluator
 
     ev = PoseEvaluator()
     size = np.array([0.1, 0.1, 0.1])
@@ -300,7 +300,7 @@ def test_fvr_search_selects_stage_by_stage_and_writes_its_selection(bop, tmp_pat
 
 @pytest.mark.slow
 def test_fsnet_experiment_data_size_from_the_command_line(bop, tmp_path):
-    from services.cli import app
+    from fsnet.services.cli import app
 
     budget_out = tmp_path / "data-size-smoke"
     result = CliRunner().invoke(app, ["experiment", "data-size", "--budget", "smoke", "--train", str(bop),

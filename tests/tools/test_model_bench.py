@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from tools.bench.model import run_model_bench
+from fsnet.tools.bench.model import run_model_bench
 
 
 def test_model_bench_reports_every_key():

@@ -27,8 +27,8 @@ import httpx
 import numpy as np
 from PIL import Image
 
-from tools.bench.report import percentile_ms
-from tools.bench.serve import estimate_body, serving
+from fsnet.tools.bench.report import percentile_ms
+from fsnet.tools.bench.serve import estimate_body, serving
 
 Poison = Callable[[httpx.Client], httpx.Response]
 

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import torch
 
-from shared.model import FSNet, preset_config
-from shared.model.synthetic import synthetic_batch
+from fsnet.shared.model import FSNet, preset_config
+from fsnet.shared.model.synthetic import synthetic_batch
 
 PRESETS = ("cpu", "paper")
 

@@ -20,9 +20,9 @@ import time
 
 from pyrender.constants import RenderFlags
 
-from shared.categories import CATEGORIES
-from shared.messages import REAL275_INTRINSICS, encode_frame
-from shared.render import (
+from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.messages import REAL275_INTRINSICS, encode_frame
+from fsnet.shared.render import (
     DepthNoiseConfig,
     FrameRenderer,
     FrameSeeds,
@@ -31,8 +31,8 @@ from shared.render import (
     SceneSampler,
     scaled_intrinsics,
 )
-from shared.shapes import ShapeSource
-from tools.bench.report import machine_description
+from fsnet.shared.shapes import ShapeSource
+from fsnet.tools.bench.report import machine_description
 
 #: Procedural instances per category in the benchmark's shape pool.
 _INSTANCES = 8

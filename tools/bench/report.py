@@ -7,7 +7,7 @@ import platform
 from pathlib import Path
 from typing import Any
 
-from shared.files import write_json_atomic
+from fsnet.shared.files import write_json_atomic
 
 
 def machine_description() -> dict[str, Any]:
@@ -16,7 +16,7 @@ def machine_description() -> dict[str, Any]:
 
 
 def write_json(path: Path | None, figures: dict[str, Any]) -> None:
-    """Write ``figures`` as one flat JSON object (shared.files.write_json_atomic)."""
+    """Write ``figures`` as one flat JSON object (fsnet.shared.files.write_json_atomic)."""
     if path is None:
         return
     path.parent.mkdir(parents=True, exist_ok=True)

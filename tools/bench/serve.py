@@ -23,10 +23,10 @@ from contextlib import contextmanager
 import httpx
 import numpy as np
 
-from shared.inference.images import encode_color_png, encode_depth_png
-from shared.messages import REAL275_INTRINSICS
-from shared.transport import free_tcp_port
-from tools.bench.report import percentile_ms
+from fsnet.shared.inference.images import encode_color_png, encode_depth_png
+from fsnet.shared.messages import REAL275_INTRINSICS
+from fsnet.shared.transport import free_tcp_port
+from fsnet.tools.bench.report import percentile_ms
 
 _CATEGORIES = ("mug", "bottle", "bowl", "can", "camera")
 

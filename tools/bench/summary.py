@@ -8,7 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from tools.bench.report import machine_description, write_json
+from fsnet.tools.bench.report import machine_description, write_json
 
 #: The project's performance bar, what each figure is read against: (key, comparison, bound). They are
 #: printed as the "target" column of docs/bench/bench.md, beside the figure measured on that machine.
@@ -22,10 +22,10 @@ TARGETS: tuple[tuple[str, str, float], ...] = (
 
 
 def _benchmarks() -> dict[str, Callable[[], dict[str, Any]]]:
-    from tools.bench.model import run_model_bench
-    from tools.bench.render import run_render_bench
-    from tools.bench.serve import run_serve_bench
-    from tools.bench.transport import run_transport_bench
+    from fsnet.tools.bench.model import run_model_bench
+    from fsnet.tools.bench.render import run_render_bench
+    from fsnet.tools.bench.serve import run_serve_bench
+    from fsnet.tools.bench.transport import run_transport_bench
 
     def model_bench() -> dict[str, Any]:
         import torch
@@ -39,7 +39,7 @@ def _benchmarks() -> dict[str, Callable[[], dict[str, Any]]]:
         finally:
             torch.set_num_threads(threads)
 
-    serve_command = [sys.executable, "-m", "services", "serve", "--no-watch"]
+    serve_command = [sys.executable, "-m", "fsnet.services", "serve", "--no-watch"]
     return {"transport": run_transport_bench, "render": run_render_bench, "model": model_bench,
             "serve": lambda: run_serve_bench(server_command=serve_command)}
 

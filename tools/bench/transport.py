@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.messages import REAL275_INTRINSICS, Frame, FrameMeta, ObjectAnnotation, decode_frame, encode_frame
-from shared.messages.frame import make_frame
-from shared.transport import (
+from fsnet.shared.messages import REAL275_INTRINSICS, Frame, FrameMeta, ObjectAnnotation, decode_frame, encode_frame
+from fsnet.shared.messages.frame import make_frame
+from fsnet.shared.transport import (
     FRAMES_QOS,
     DecodingSubscriber,
     ZenohSettings,
@@ -27,7 +27,7 @@ from shared.transport import (
     free_tcp_port,
     open_session,
 )
-from tools.bench.report import percentile_ms
+from fsnet.tools.bench.report import percentile_ms
 
 _STAMP = struct.Struct("<qq")  # raw mode: (seq, send time ns) at the start of the payload
 

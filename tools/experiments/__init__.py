@@ -1,23 +1,23 @@
 """The paper's studies as resumable experiments (docs/experiments.md).
 
-Each experiment plans its runs (:class:`~tools.experiments.config.RunSpec`) for a budget, trains and
-evaluates them with :func:`~tools.experiments.runner.run_specs` (resumable; one process per CUDA
+Each experiment plans its runs (:class:`~fsnet.tools.experiments.config.RunSpec`) for a budget, trains and
+evaluates them with :func:`~fsnet.tools.experiments.runner.run_specs` (resumable; one process per CUDA
 device), and writes ``results.md`` (tables in the paper's layout), a PNG plot and ``results.json``.
 
-- :mod:`tools.experiments.rotations`: rotation representations ("Rotation error comparison").
-- :mod:`tools.experiments.fvr_search`: the FVR length / angle search (validation selects, test reports).
-- :mod:`tools.experiments.ablation`: DEF, OPR, residual network, 3DGC vs PointNet ("Ablation studies").
-- :mod:`tools.experiments.data_size`: accuracy vs training-set share, with and without DEF.
+- :mod:`fsnet.tools.experiments.rotations`: rotation representations ("Rotation error comparison").
+- :mod:`fsnet.tools.experiments.fvr_search`: the FVR length / angle search (validation selects, test reports).
+- :mod:`fsnet.tools.experiments.ablation`: DEF, OPR, residual network, 3DGC vs PointNet ("Ablation studies").
+- :mod:`fsnet.tools.experiments.data_size`: accuracy vs training-set share, with and without DEF.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from tools.experiments import ablation, data_size, fvr_search, rotations
-from tools.experiments.config import Budget, DataPaths, ExperimentSettings, RunSpec
-from tools.experiments.report import ExperimentReport
-from tools.experiments.runner import ExperimentInterrupted, RunResult, SpecMismatchError, run_specs
+from fsnet.tools.experiments import ablation, data_size, fvr_search, rotations
+from fsnet.tools.experiments.config import Budget, DataPaths, ExperimentSettings, RunSpec
+from fsnet.tools.experiments.report import ExperimentReport
+from fsnet.tools.experiments.runner import ExperimentInterrupted, RunResult, SpecMismatchError, run_specs
 
 #: name -> (budgets, runner(settings, stop, **options))
 EXPERIMENTS: dict[str, tuple[dict[str, Budget], Callable[..., ExperimentReport]]] = {

@@ -24,11 +24,11 @@ import math
 import threading
 from dataclasses import dataclass
 
-from shared.model.config import FSNetConfig, RotationConfig
-from tools.experiments.config import Budget, ExperimentSettings, RunSpec
-from tools.experiments.figures import figure, format_value, mean_std
-from tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
-from tools.experiments.runner import RunResult, run_specs
+from fsnet.shared.model.config import FSNetConfig, RotationConfig
+from fsnet.tools.experiments.config import Budget, ExperimentSettings, RunSpec
+from fsnet.tools.experiments.figures import figure, format_value, mean_std
+from fsnet.tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
+from fsnet.tools.experiments.runner import RunResult, run_specs
 
 EXPERIMENT = "ablation"
 METRICS: tuple[tuple[str, str], ...] = (("iou50", "IoU50"), ("iou90", "IoU90"), ("10deg10cm", "10°10cm"),

@@ -15,12 +15,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from shared.augment.cage import DeformConfig
-from shared.config import jsonable
-from shared.model.config import FSNetConfig
-from shared.model.presets import preset_config
-from shared.train.config import TrainConfig
-from shared.train.presets import preset_train_defaults
+from fsnet.shared.augment.cage import DeformConfig
+from fsnet.shared.config import jsonable
+from fsnet.shared.model.config import FSNetConfig
+from fsnet.shared.model.presets import preset_config
+from fsnet.shared.train.config import TrainConfig
+from fsnet.shared.train.presets import preset_train_defaults
 
 BudgetName = Literal["smoke", "small", "paper"]
 BUDGET_NAMES: tuple[str, ...] = ("smoke", "small", "paper")

@@ -1,7 +1,7 @@
 """Training frames of an experiment: read once per process, shared by its runs, subsets by scene.
 
 Every run of an experiment trains from the same frames (read like ``fsnet train --data`` does:
-:func:`shared.bop.reader.read_bop_frames`, colour dropped). The data-size study trains on a share of
+:func:`fsnet.shared.bop.reader.read_bop_frames`, colour dropped). The data-size study trains on a share of
 the training **scenes** — frames of one scene see the same objects, so dropping frames inside scenes
 would keep almost every object instance — chosen by a seeded permutation and nested: the scenes of a
 smaller share are among those of every larger one.
@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.bop import layout
-from shared.bop.files import read_json
-from shared.bop.reader import read_bop_frames
-from shared.messages.frame import Frame
-from shared.train.sources import without_rgb
+from fsnet.shared.bop import layout
+from fsnet.shared.bop.files import read_json
+from fsnet.shared.bop.reader import read_bop_frames
+from fsnet.shared.messages.frame import Frame
+from fsnet.shared.train.sources import without_rgb
 
 SceneKey = tuple[str, int]  # (split folder, scene id)
 

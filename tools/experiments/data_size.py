@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 import threading
 
-from tools.experiments.config import Budget, ExperimentSettings, RunSpec
-from tools.experiments.figures import figure, format_value, mean_std
-from tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
-from tools.experiments.runner import RunResult, run_specs
+from fsnet.tools.experiments.config import Budget, ExperimentSettings, RunSpec
+from fsnet.tools.experiments.figures import figure, format_value, mean_std
+from fsnet.tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
+from fsnet.tools.experiments.runner import RunResult, run_specs
 
 EXPERIMENT = "data-size"
 METRICS: tuple[tuple[str, str, str], ...] = (("accuracy", "iou50", "IoU50 (%)"), ("accuracy", "10deg5cm", "10°5cm (%)"),

@@ -90,5 +90,5 @@ def format_value(mean: float | None, std: float | None = None, scale: float = 1.
     return text if std is None else f"{text} ± {std * scale:.{digits}f}"
 
 
-#: The paper's column order in its category tables (shared.categories.CATEGORIES is another order).
+#: The paper's column order in its category tables (fsnet.shared.categories.CATEGORIES is another order).
 PAPER_CATEGORY_ORDER: tuple[str, ...] = ("bottle", "bowl", "can", "camera", "laptop", "mug")

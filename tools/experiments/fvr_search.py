@@ -20,12 +20,12 @@ import math
 import threading
 from pathlib import Path
 
-from shared.files import write_json_atomic
-from shared.model.config import RotationConfig
-from tools.experiments.config import Budget, ExperimentSettings, RunSpec
-from tools.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value
-from tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
-from tools.experiments.runner import RunResult, run_specs
+from fsnet.shared.files import write_json_atomic
+from fsnet.shared.model.config import RotationConfig
+from fsnet.tools.experiments.config import Budget, ExperimentSettings, RunSpec
+from fsnet.tools.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value
+from fsnet.tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
+from fsnet.tools.experiments.runner import RunResult, run_specs
 
 EXPERIMENT = "fvr-search"
 SELECTION_JSON = "selection.json"

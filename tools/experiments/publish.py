@@ -1,6 +1,6 @@
 """Put the studies' reports into the docs: ``docs/studies/`` and the studies section of docs/results.md.
 
-    python -m tools.experiments.publish RUNS_DIR BUDGET DOCS_STUDIES_DIR
+    python -m fsnet.tools.experiments.publish RUNS_DIR BUDGET DOCS_STUDIES_DIR
 
 copies, for every experiment with a finished report in ``RUNS_DIR/<experiment>-<BUDGET>/``, its
 ``results.md``, plot and ``results.json`` to ``DOCS_STUDIES_DIR/<experiment>.{md,png,json}`` (run
@@ -15,9 +15,9 @@ import re
 import sys
 from pathlib import Path
 
-from shared.files import write_atomic
-from tools.experiments import EXPERIMENTS
-from tools.experiments.report import RESULTS_JSON, RESULTS_MD
+from fsnet.shared.files import write_atomic
+from fsnet.tools.experiments import EXPERIMENTS
+from fsnet.tools.experiments.report import RESULTS_JSON, RESULTS_MD
 
 #: The hand-written conclusions; GitHub shows it when the folder is opened.
 CONCLUSIONS_MD = "README.md"
@@ -73,6 +73,6 @@ def studies_section(studies: Path, link_prefix: str) -> list[str]:
 
 if __name__ == "__main__":
     if len(sys.argv) != 4:
-        sys.exit("usage: python -m tools.experiments.publish RUNS_DIR BUDGET DOCS_STUDIES_DIR")
+        sys.exit("usage: python -m fsnet.tools.experiments.publish RUNS_DIR BUDGET DOCS_STUDIES_DIR")
     names = publish_studies(Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3]))
     print(f"published {', '.join(names) or 'nothing (no finished report)'} to {sys.argv[3]}")  # noqa: T201

@@ -15,10 +15,10 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from shared.config import jsonable
-from shared.files import write_atomic, write_json_atomic
-from tools.experiments.config import ExperimentSettings
-from tools.experiments.runner import RunResult
+from fsnet.shared.config import jsonable
+from fsnet.shared.files import write_atomic, write_json_atomic
+from fsnet.tools.experiments.config import ExperimentSettings
+from fsnet.tools.experiments.runner import RunResult
 
 RESULTS_MD = "results.md"
 RESULTS_JSON = "results.json"

@@ -17,12 +17,12 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from shared.model.config import RotationConfig
-from shared.model.representations import REPRESENTATIONS
-from tools.experiments.config import Budget, ExperimentSettings, RunSpec
-from tools.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value, mean_std
-from tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
-from tools.experiments.runner import RunResult, run_specs
+from fsnet.shared.model.config import RotationConfig
+from fsnet.shared.model.representations import REPRESENTATIONS
+from fsnet.tools.experiments.config import Budget, ExperimentSettings, RunSpec
+from fsnet.tools.experiments.figures import PAPER_CATEGORY_ORDER, figure, format_value, mean_std
+from fsnet.tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
+from fsnet.tools.experiments.runner import RunResult, run_specs
 
 EXPERIMENT = "rotations"
 BLOCKS = ("w/o decoupled", "decoupled", "different losses", "tuned")

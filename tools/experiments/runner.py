@@ -40,16 +40,16 @@ from typing import Any
 
 import torch
 
-from shared.data.replay import ReplayBuffer
-from shared.evaluation.run import evaluate_checkpoint
-from shared.files import write_atomic, write_json_atomic
-from shared.train.checkpoint import latest_checkpoint, recorded_step
-from shared.train.distributed import DistInfo
-from shared.train.loop import Trainer
-from shared.train.sources import BatchSource
-from tools.experiments.config import ExperimentSettings, RunSpec
-from tools.experiments.data import load_training_frames
-from tools.experiments.figures import compact_figures
+from fsnet.shared.data.replay import ReplayBuffer
+from fsnet.shared.evaluation.run import evaluate_checkpoint
+from fsnet.shared.files import write_atomic, write_json_atomic
+from fsnet.shared.train.checkpoint import latest_checkpoint, recorded_step
+from fsnet.shared.train.distributed import DistInfo
+from fsnet.shared.train.loop import Trainer
+from fsnet.shared.train.sources import BatchSource
+from fsnet.tools.experiments.config import ExperimentSettings, RunSpec
+from fsnet.tools.experiments.data import load_training_frames
+from fsnet.tools.experiments.figures import compact_figures
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +89,7 @@ class RunResult:
     samples_per_s: float | None
     train_frames: int
     checkpoint: str
-    figures: dict[str, dict[str, Any]]  # split -> tools.experiments.figures.compact_figures
+    figures: dict[str, dict[str, Any]]  # split -> fsnet.tools.experiments.figures.compact_figures
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__, indent=2, sort_keys=True) + "\n"
@@ -271,7 +271,7 @@ def run_specs(settings: ExperimentSettings, specs: Sequence[RunSpec], stop: thre
 
 def _device_worker(settings: ExperimentSettings, device: str, tasks: Any, errors: Any) -> None:
     """One process per device: take runs from ``tasks`` until the sentinel; report failures on ``errors``."""
-    from shared.pipeline.signals import stop_event_on_signals
+    from fsnet.shared.pipeline.signals import stop_event_on_signals
 
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s %(levelname)s [{device}] %(name)s: %(message)s")
     stop = stop_event_on_signals()

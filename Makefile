@@ -57,7 +57,7 @@ TEST_RECIPE := --split test --scenes 60 --frames-per-scene 2 --seed 1000
 results: install system-deps
 	$(FSNET) dataset --out data/test $(TEST_RECIPE)
 	$(FSNET) dataset --out data/test-clean $(TEST_RECIPE) --no-depth-noise
-	$(FSNET) dataset --out data/test-far $(TEST_RECIPE) --min-distance 1.2 --max-distance 2.0
+	$(FSNET) dataset --out data/test-far $(TEST_RECIPE) --min-distance-m 1.2 --max-distance-m 2.0
 	$(FSNET) eval --checkpoint default --data data/test --out out/results/gt
 	$(FSNET) eval --checkpoint default --data data/test --boxes jitter --out out/results/jitter
 	$(FSNET) eval --checkpoint default --data data/test-clean --out out/results/clean

@@ -10,22 +10,48 @@ import typer
 
 from fsnet.services.errors import fail, settings_or_exit
 from fsnet.services.infer import cli as infer_cli
+from fsnet.services.infer.settings import InferSettings
 from fsnet.services.render import cli as render_cli
+from fsnet.services.render.settings import DatasetSettings, RenderSettings
+from fsnet.services.settings_cli import settings_command
 from fsnet.services.train import cli as train_cli
-from fsnet.services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, zenoh_overrides
-from fsnet.shared.transport.settings import ZenohSettings
+from fsnet.services.train.settings import TrainSettings
+from fsnet.services.up import UpSettings
+from fsnet.shared.transport.settings import RouterSettings, ZenohSettings
 
 app = typer.Typer(name="fsnet", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="FS-Net with flexible vector rotation: render, train and serve category-level 6D pose.")
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: print figures, --json PATH writes them.")
 app.add_typer(bench_app, name="bench")
 
-app.command("render")(render_cli.render)
-app.command("train")(train_cli.train)
-app.command("dataset")(render_cli.dataset)
+
+def router(settings: ZenohSettings) -> None:
+    """Run a zenoh router (the hub that render, train and infer connect to)."""
+    from fsnet.shared.pipeline.signals import stop_event_on_signals
+    from fsnet.shared.transport.router import run_router
+
+    try:
+        run_router(settings, stop_event_on_signals())
+    except RuntimeError as e:
+        raise fail(str(e)) from None
+
+
+def up(settings: UpSettings) -> None:
+    """Run the whole pipeline locally: zenoh router, render workers, trainer and inference service."""
+    from fsnet.services.up import run_up
+
+    raise typer.Exit(run_up(settings, echo=typer.echo))
+
+
+# The commands whose flags are their settings' fields (services/settings_cli.py).
+settings_command(app, "render", RenderSettings, render_cli.render)
+settings_command(app, "train", TrainSettings, train_cli.train)
+settings_command(app, "dataset", DatasetSettings, render_cli.dataset)
+settings_command(app, "serve", InferSettings, infer_cli.serve)
+settings_command(app, "watch", ZenohSettings, infer_cli.watch)
+settings_command(app, "router", RouterSettings, router, fixed={"zenoh_mode": "router"})
+settings_command(app, "up", UpSettings, up)
 bench_app.command("render")(render_cli.bench_render)
-app.command("serve")(infer_cli.serve)
-app.command("watch")(infer_cli.watch)
 bench_app.command("serve")(infer_cli.bench_serve)
 bench_app.command("hostile")(infer_cli.bench_hostile)
 
@@ -139,9 +165,9 @@ def evaluate(
         raise fail(f"--boxes {boxes!r}: use gt or jitter")
     if not data.is_dir():
         raise fail(f"--data {str(data)!r} is not a folder")
+    from fsnet.shared.default_model import DefaultModelSettings
     from fsnet.shared.evaluation.run import evaluate_checkpoint
     from fsnet.shared.inference.checkpoints import ModelLoadError
-    from fsnet.shared.inference.default_model import DefaultModelSettings
 
     model = settings_or_exit(DefaultModelSettings).models_dir if checkpoint == "default" else checkpoint
     try:
@@ -151,55 +177,6 @@ def evaluate(
         raise fail(str(e)) from None
     typer.echo((out / "metrics.md").read_text())
     typer.echo(f"wrote {len(files)} files to {out}")
-
-
-@app.command()
-def up(
-    zenoh_listen: Annotated[str, typer.Option(help="endpoint of the zenoh router")] = "tcp/127.0.0.1:7447",
-    workers: Annotated[int, typer.Option(min=1, max=16, help="render workers")] = 2,
-    fps: Annotated[float, typer.Option(min=0.1, help="frames per second per render worker")] = 2.0,
-    run: Annotated[Path, typer.Option(help="run folder of the trainer")] = Path("runs/up"),
-    preset: Annotated[str, typer.Option(help="network preset: cpu or paper")] = "cpu",
-    steps: Annotated[int | None, typer.Option(min=1, help="train this many more steps, then stop")] = None,
-    minutes: Annotated[float | None, typer.Option(min=0.1, help="stop after this many minutes")] = None,
-    host: Annotated[str, typer.Option(help="address of the inference service")] = "127.0.0.1",
-    port: Annotated[int, typer.Option(min=1, max=65535, help="port of the inference service")] = 8000,
-    from_scratch: Annotated[bool, typer.Option(help="train from random weights, not the default model")] = False,
-    checkpoint_every: Annotated[int, typer.Option(min=1, help="trainer steps between checkpoints")] = 50,
-    batch_size: Annotated[int | None, typer.Option(min=1, help="trainer batch [default: the preset's]")] = None,
-    width: Annotated[int | None, typer.Option(min=16, help="render width (intrinsics scaled) [default: 640]")] = None,
-    height: Annotated[int | None, typer.Option(min=16, help="render height [default: 480]")] = None,
-    seed: Annotated[int, typer.Option(min=0, help="master seed of the render workers and the trainer")] = 0,
-) -> None:
-    """Run the whole pipeline locally: zenoh router, render workers, trainer and inference service."""
-    from fsnet.services.up import UpPlan, run_up
-    from fsnet.shared.transport.settings import check_endpoint
-
-    try:
-        check_endpoint(zenoh_listen)
-    except ValueError as e:
-        raise fail(f"--zenoh-listen: {e}") from None
-    plan = UpPlan(zenoh_endpoint=zenoh_listen, workers=workers, fps=fps, run_dir=run, preset=preset, steps=steps,
-                  minutes=minutes, host=host, port=port, from_scratch=from_scratch,
-                  checkpoint_every=checkpoint_every, batch_size=batch_size, width=width, height=height, seed=seed)
-    raise typer.Exit(run_up(plan, echo=typer.echo))
-
-
-@app.command()
-def router(
-    zenoh_listen: ZenohListenOpt = None,
-    zenoh_connect: ZenohConnectOpt = None,
-) -> None:
-    """Run a zenoh router (the hub that render, train and infer connect to)."""
-    from fsnet.shared.pipeline.signals import stop_event_on_signals
-    from fsnet.shared.transport.router import run_router
-
-    settings = settings_or_exit(ZenohSettings, **zenoh_overrides("router", zenoh_connect, zenoh_listen or
-                                                                  ["tcp/127.0.0.1:7447"]))
-    try:
-        run_router(settings, stop_event_on_signals())
-    except RuntimeError as e:
-        raise fail(str(e)) from None
 
 
 @app.command()

@@ -13,10 +13,12 @@ import logging
 import socket
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
-from fsnet.shared.inference.default_model import DEFAULT_MODEL_DIR
+from pydantic import Field, field_validator
+
+from fsnet.shared.default_model import DEFAULT_MODEL_DIR
 from fsnet.shared.messages.frame import decode_frame
 from fsnet.shared.messages.keys import FRAMES_ALL, MODELS_ALL, POSES_ALL
 from fsnet.shared.messages.model import decode_model_announcement
@@ -25,9 +27,9 @@ from fsnet.shared.pipeline.signals import stop_event_on_signals
 from fsnet.shared.pipeline.status import PipelineStatus
 from fsnet.shared.pipeline.supervisor import Supervisor
 from fsnet.shared.security import generate_keypair
-from fsnet.shared.train.checkpoint import latest_checkpoint, recorded_step
+from fsnet.shared.settings import FsnetSettings
 from fsnet.shared.transport.session import open_session
-from fsnet.shared.transport.settings import ZenohSettings
+from fsnet.shared.transport.settings import ROUTER_ENDPOINT, ZenohSettings, check_endpoint
 from fsnet.shared.transport.subscribers import DecodingSubscriber
 
 log = logging.getLogger(__name__)
@@ -35,42 +37,57 @@ log = logging.getLogger(__name__)
 MAX_RESTARTS = 3
 
 
-@dataclass(frozen=True)
-class UpPlan:
-    """What ``fsnet up`` starts; :func:`child_commands` turns it into command lines."""
+class UpSettings(FsnetSettings):
+    """What ``fsnet up`` starts (its flags, services/settings_cli.py); :func:`child_commands` turns it into
+    command lines."""
 
-    zenoh_endpoint: str = "tcp/127.0.0.1:7447"
-    workers: int = 2
-    fps: float = 2.0
-    run_dir: Path = Path("runs/up")
-    preset: str = "cpu"
-    steps: int | None = None  # more steps to train; None: until stopped
-    minutes: float | None = None
-    host: str = "127.0.0.1"
-    port: int = 8000
-    from_scratch: bool = False
-    checkpoint_every: int = 50
-    batch_size: int | None = None  # the preset's
-    width: int | None = None  # render resolution (intrinsics scaled); None: REAL275's 640 x 480
-    height: int | None = None
-    seed: int = 0
+    zenoh_listen: str = Field(default=ROUTER_ENDPOINT, description="endpoint of the zenoh router")
+    workers: int = Field(default=2, ge=1, le=16, description="render workers")
+    fps: float = Field(default=2.0, ge=0.1, le=1000.0, description="frames per second per render worker")
+    run_dir: Path = Field(default=Path("runs/up"), description="run folder of the trainer")
+    preset: Literal["cpu", "paper"] = Field(default="cpu", description="network preset")
+    steps: int | None = Field(default=None, ge=1, description="train this many more steps, then stop")
+    minutes: float | None = Field(default=None, ge=0.1, description="stop after this many minutes")
+    host: str = Field(default="127.0.0.1", min_length=1, description="address of the inference service")
+    port: int = Field(default=8000, ge=1, le=65535, description="port of the inference service")
+    from_scratch: bool = Field(default=False, description="train from random weights, not the default model")
+    checkpoint_every: int = Field(default=50, ge=1, description="trainer steps between checkpoints")
+    batch_size: int | None = Field(default=None, ge=1, description="trainer batch (default: the preset's)")
+    width: int | None = Field(default=None, ge=16, le=4096,
+                              description="render width, intrinsics scaled (default: the renderers')")
+    height: int | None = Field(default=None, ge=16, le=4096, description="render height (default: the renderers')")
+    seed: int = Field(default=0, ge=0, lt=2 ** 32, description="master seed of the render workers and the trainer")
+
+    @field_validator("zenoh_listen")
+    @classmethod
+    def _router_endpoint(cls, value: str) -> str:
+        return check_endpoint(value)
 
     def fsnet(self) -> list[str]:
         return [sys.executable, "-m", "fsnet.services"]
 
     def zenoh_client(self) -> list[str]:
-        return ["--zenoh-mode", "client", "--zenoh-connect", self.zenoh_endpoint]
+        return ["--zenoh-mode", "client", "--zenoh-connect", self.zenoh_listen]
+
+
+def newest_checkpoint(run_dir: Path) -> Path | None:
+    # Imported here: the checkpoint module loads torch, and `fsnet --help` loads this module for UpSettings.
+    from fsnet.shared.train.checkpoint import latest_checkpoint
+
+    return latest_checkpoint(run_dir)
 
 
 def trained_steps(run_dir: Path) -> int:
     """The step of a run's newest checkpoint, 0 for a new run."""
-    return recorded_step(latest_checkpoint(run_dir))
+    from fsnet.shared.train.checkpoint import recorded_step
+
+    return recorded_step(newest_checkpoint(run_dir))
 
 
-def child_commands(plan: UpPlan, target_steps: int) -> dict[str, list[str]]:
+def child_commands(plan: UpSettings, target_steps: int) -> dict[str, list[str]]:
     """The command line of every child, by name, in start order."""
     fsnet = plan.fsnet()
-    commands = {"router": [*fsnet, "router", "--zenoh-listen", plan.zenoh_endpoint]}
+    commands = {"router": [*fsnet, "router", "--zenoh-listen", plan.zenoh_listen]}
     resolution = [*(["--width", str(plan.width)] if plan.width else []),
                   *(["--height", str(plan.height)] if plan.height else [])]
     for i in range(plan.workers):
@@ -102,7 +119,7 @@ def wait_for_port(endpoint: str, timeout_s: float) -> bool:
     return False
 
 
-def run_up(plan: UpPlan, echo=print) -> int:
+def run_up(plan: UpSettings, echo=print) -> int:
     """Start everything, print a status line every second, stop cleanly; returns the exit code."""
     stop = stop_event_on_signals()
     target = trained_steps(plan.run_dir) + plan.steps if plan.steps is not None else 10**9
@@ -110,9 +127,9 @@ def run_up(plan: UpPlan, echo=print) -> int:
     logs = plan.run_dir / "logs"
     deadline = time.monotonic() + 60 * plan.minutes if plan.minutes is not None else None
     status = PipelineStatus(metrics_csv=plan.run_dir / "metrics.csv")
-    echo(f"fsnet up: zenoh router {plan.zenoh_endpoint}, {plan.workers} render worker(s), trainer, inference")
+    echo(f"fsnet up: zenoh router {plan.zenoh_listen}, {plan.workers} render worker(s), trainer, inference")
     echo(f"  OpenAPI page   http://{plan.host}:{plan.port}/docs")
-    echo(f"  pose stream    fsnet watch --zenoh-mode client --zenoh-connect {plan.zenoh_endpoint}")
+    echo(f"  pose stream    fsnet watch --zenoh-mode client --zenoh-connect {plan.zenoh_listen}")
     echo(f"  run folder     {plan.run_dir}  (logs in {logs})")
     code = 0
     # A signing key pair for this run only: the trainer signs its announcements, the server verifies them.
@@ -121,13 +138,13 @@ def run_up(plan: UpPlan, echo=print) -> int:
             "serve": {"FSNET_MODEL_VERIFY_KEY": verify.to_base64()}}
     with Supervisor(log_dir=logs) as sup:
         sup.start("router", commands["router"])
-        if not wait_for_port(plan.zenoh_endpoint, 20):
-            echo(f"error: the zenoh router did not open {plan.zenoh_endpoint}; see {logs / 'router.log'}")
+        if not wait_for_port(plan.zenoh_listen, 20):
+            echo(f"error: the zenoh router did not open {plan.zenoh_listen}; see {logs / 'router.log'}")
             return 2
         for name, argv in commands.items():
             if name != "router":
                 sup.start(name, argv, keys.get(name))
-        client = ZenohSettings(zenoh_mode="client", zenoh_connect=[plan.zenoh_endpoint])
+        client = ZenohSettings(zenoh_mode="client", zenoh_connect=[plan.zenoh_listen])
         with open_session(client) as session, \
                 DecodingSubscriber(session, FRAMES_ALL, decode_frame, lambda f, s: status.on_frame(f.meta)), \
                 DecodingSubscriber(session, POSES_ALL, decode_pose_estimate, lambda p, s: status.on_pose(p)), \
@@ -155,7 +172,7 @@ def run_up(plan: UpPlan, echo=print) -> int:
         echo("fsnet up: stopping ...")
         codes = sup.stop_all(timeout_s=15.0)
     echo("fsnet up: stopped " + ", ".join(f"{n} ({c})" for n, c in codes.items()))
-    latest = latest_checkpoint(plan.run_dir)
+    latest = newest_checkpoint(plan.run_dir)
     echo(f"fsnet up: last checkpoint {latest if latest else '-'}")
     return code
 

@@ -38,5 +38,8 @@ def load_settings(cls: type[S], **overrides: Any) -> S:
                 lines.append(f"invalid settings: {msg}")
                 continue
             field = str(err["loc"][0])
+            if err["type"] == "missing":
+                lines.append(f"setting {field} (FSNET_{field.upper()}) is required")
+                continue
             lines.append(f"invalid setting {field} (FSNET_{field.upper()}) = {err.get('input')!r}: {msg}")
         raise SettingsError("; ".join(lines)) from None

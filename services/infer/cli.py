@@ -1,4 +1,8 @@
-"""``fsnet serve``, ``fsnet watch`` and ``fsnet bench serve``."""
+"""``fsnet serve``, ``fsnet watch`` and ``fsnet bench serve``.
+
+The flags of serve and watch are generated from :class:`InferSettings` and :class:`ZenohSettings`
+(services/settings_cli.py), each also readable from ``FSNET_<NAME>``.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +13,9 @@ from typing import Annotated
 
 import typer
 
-from fsnet.services.errors import fail, settings_or_exit
-from fsnet.services.zenoh_options import ZenohConnectOpt, ZenohListenOpt, ZenohModeOpt, zenoh_overrides
+from fsnet.services.errors import fail
+from fsnet.services.infer.settings import InferSettings
+from fsnet.shared.transport.settings import ZenohSettings
 
 # The heavy imports (torch, FastAPI, zenoh) happen inside the commands, so `fsnet --help` stays fast.
 
@@ -19,59 +24,12 @@ def _opt(help_text: str, *names: str) -> typer.models.OptionInfo:
     return typer.Option(*names, help=help_text, show_default=False)
 
 
-def serve(
-    checkpoint: Annotated[Path | None, _opt("checkpoint dir, its model.safetensors, or a run folder "
-                                            "[FSNET_CHECKPOINT; default models/default, else the newest "
-                                            "checkpoint under runs]")] = None,
-    host: Annotated[str | None, _opt("address to bind [FSNET_HOST; default 127.0.0.1]")] = None,
-    port: Annotated[int | None, _opt("HTTP port [FSNET_PORT; default 8000]")] = None,
-    subscribe: Annotated[str | None, _opt("estimate every frame on this key, e.g. 'fsnet/frames/**' "
-                                          "[FSNET_SUBSCRIBE]")] = None,
-    zenoh_mode: ZenohModeOpt = None,
-    zenoh_connect: ZenohConnectOpt = None,
-    zenoh_listen: ZenohListenOpt = None,
-    max_batch: Annotated[int | None, _opt("most objects per network batch [FSNET_MAX_BATCH; 32]")] = None,
-    max_wait_ms: Annotated[float | None, _opt("longest a batch waits to fill [FSNET_MAX_WAIT_MS; 2]")] = None,
-    max_queue: Annotated[int | None, _opt("requests queued before 503 [FSNET_MAX_QUEUE; 64]")] = None,
-    deadline_ms: Annotated[float | None, _opt("per-request deadline, 504 after [FSNET_DEADLINE_MS; 5000]")] = None,
-    max_body_mb: Annotated[float | None, _opt("largest body, 413 above [FSNET_MAX_BODY_MB; 32]")] = None,
-    model_name: Annotated[str | None, _opt("follow announcements of this model name, * for any "
-                                           "[FSNET_MODEL_NAME; *]")] = None,
-    watch: Annotated[bool | None, typer.Option("--watch/--no-watch", show_default=False,
-                                               help="reload when the checkpoint changes [FSNET_WATCH; on]")] = None,
-    torch_threads: Annotated[int | None, _opt("torch intra-op threads [FSNET_TORCH_THREADS; cores - 1]")] = None,
-    model_verify_key: Annotated[str | None, _opt("base64 Ed25519 public key announcements must be signed with "
-                                                 "(fsnet keygen) [FSNET_MODEL_VERIFY_KEY]")] = None,
-    allow_unsigned_models: Annotated[bool | None, typer.Option(
-        "--allow-unsigned-models", show_default=False,
-        help="DEVELOPMENT ONLY: load unsigned model announcements [FSNET_ALLOW_UNSIGNED_MODELS]")] = None,
-    max_objects: Annotated[int | None, _opt("most objects per request or frame [FSNET_MAX_OBJECTS; 64]")] = None,
-    max_queued_objects: Annotated[int | None, _opt("objects waiting before 503 [FSNET_MAX_QUEUED_OBJECTS; 512]")]
-    = None,
-    http_header_timeout_s: Annotated[float | None, _opt("seconds for a request head to arrive, closed after "
-                                                        "[FSNET_HTTP_HEADER_TIMEOUT_S; 10]")] = None,
-    http_body_timeout_s: Annotated[float | None, _opt("seconds for a request body to arrive, 408 after "
-                                                      "[FSNET_HTTP_BODY_TIMEOUT_S; 30]")] = None,
-    http_max_connections: Annotated[int | None, _opt("most open connections, 503 above "
-                                                     "[FSNET_HTTP_MAX_CONNECTIONS; 256]")] = None,
-    max_image_pixels: Annotated[int | None, _opt("most pixels per image, 413 above "
-                                                 "[FSNET_MAX_IMAGE_PIXELS; 4096x4096]")] = None,
-) -> None:
-    """Serve POST /estimate over HTTP and stream poses over zenoh. FSNET_API_KEY requires a bearer key."""
+def serve(settings: InferSettings) -> None:
+    """Serve POST /estimate over HTTP and stream poses over zenoh."""
     from fsnet.services.infer.app import create_app
     from fsnet.services.infer.server import run_server
     from fsnet.services.infer.service import InferenceService
-    from fsnet.services.infer.settings import InferSettings
 
-    settings = settings_or_exit(
-        InferSettings, checkpoint=checkpoint, host=host, port=port, subscribe=subscribe, max_batch=max_batch,
-        max_wait_ms=max_wait_ms, max_queue=max_queue, deadline_ms=deadline_ms, max_body_mb=max_body_mb,
-        model_name=model_name, watch=watch, torch_threads=torch_threads, model_verify_key=model_verify_key,
-        allow_unsigned_models=allow_unsigned_models, max_objects=max_objects,
-        max_queued_objects=max_queued_objects,
-        http_header_timeout_s=http_header_timeout_s, http_body_timeout_s=http_body_timeout_s,
-        http_max_connections=http_max_connections, max_image_pixels=max_image_pixels,
-        **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
     service = InferenceService(settings)
     try:
         service.start()
@@ -86,10 +44,8 @@ def serve(
 
 
 def watch(
+    settings: ZenohSettings,
     keyexpr: Annotated[str, typer.Argument(help="poses to show")] = "fsnet/poses/**",
-    zenoh_mode: ZenohModeOpt = None,
-    zenoh_connect: ZenohConnectOpt = None,
-    zenoh_listen: ZenohListenOpt = None,
     duration: Annotated[float | None, _opt("stop after this many seconds (default: until Ctrl-C)")] = None,
 ) -> None:
     """Print a live table of the poses streamed on fsnet/poses/**."""
@@ -99,9 +55,8 @@ def watch(
     from fsnet.services.infer.watch import render_poses
     from fsnet.shared.inference import PoseTable
     from fsnet.shared.messages import decode_pose_estimate
-    from fsnet.shared.transport import DecodingSubscriber, ZenohSettings, open_session
+    from fsnet.shared.transport import DecodingSubscriber, open_session
 
-    settings = settings_or_exit(ZenohSettings, **zenoh_overrides(zenoh_mode, zenoh_connect, zenoh_listen))
     table = PoseTable()
     end = time.monotonic() + duration if duration is not None else float("inf")
     try:

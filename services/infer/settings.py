@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 
-from fsnet.shared.inference.default_model import DefaultModelSettings
+from fsnet.shared.default_model import DefaultModelSettings
 from fsnet.shared.messages.common import MAX_IMAGE_SIDE, MAX_OBJECTS
 from fsnet.shared.messages.keys import MODELS_ALL, check_key_chunk, models_key
 from fsnet.shared.security import VerifyKey
@@ -19,9 +19,9 @@ class InferSettings(ZenohSettings, DefaultModelSettings):
         "default: models/default, else the newest checkpoint under runs/"))
     runs_dir: Path = Field(default=Path("runs"), description="where to look for the newest checkpoint")
     host: str = Field(default="127.0.0.1", min_length=1, description="address to bind (0.0.0.0 to expose)")
-    port: int = Field(default=8000, ge=1, le=65535)
+    port: int = Field(default=8000, ge=1, le=65535, description="HTTP port")
     api_key: SecretStr | None = Field(default=None, description="if set, POST /estimate needs 'Authorization: "
-                                      "Bearer <key>' (environment only: a flag would show in ps)")
+                                      "Bearer <key>'")
     model_verify_key: str | None = Field(default=None, description=(
         "base64 Ed25519 public key that model announcements must be signed with (fsnet keygen); unset: every "
         "announcement is refused (checkpoint files are still watched)"))
@@ -58,7 +58,8 @@ class InferSettings(ZenohSettings, DefaultModelSettings):
     stream_buffer: int = Field(default=2, ge=1, le=1000, description="frames kept waiting; older ones are dropped")
     model_name: str = Field(default="*", description="announcements to follow: a model name, or * for any")
     watch: bool = Field(default=True, description="reload when the checkpoint files change")
-    watch_interval_s: float = Field(default=2.0, gt=0, le=3600)
+    watch_interval_s: float = Field(default=2.0, gt=0, le=3600, description=(
+        "seconds between looks at the checkpoint files"))
     torch_threads: int | None = Field(default=None, ge=1, le=256, description=(
         "torch intra-op threads; default: one core fewer than the machine has (at least 1), which leaves a "
         "core to HTTP and image decoding while the worker runs the network"))

@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import NoDecode
 
-from fsnet.shared.bop.writer import check_folder
 from fsnet.shared.categories import Category, parse_categories
 from fsnet.shared.messages import REAL275_INTRINSICS, Intrinsics
 from fsnet.shared.messages.keys import check_key_chunk
-from fsnet.shared.render import DepthNoiseConfig, SceneConfig, check_render_intrinsics, scaled_intrinsics
 from fsnet.shared.settings import FsnetSettings
 from fsnet.shared.transport.settings import ZenohSettings
+
+if TYPE_CHECKING:
+    from fsnet.shared.render import DepthNoiseConfig, SceneConfig
+
+# fsnet.shared.render and fsnet.shared.bop load pyrender, numba and torch: they are imported where they are
+# used, because `fsnet --help` builds every command's flags from the classes here.
 
 
 class SceneSettings(FsnetSettings):
@@ -23,7 +27,7 @@ class SceneSettings(FsnetSettings):
     seed: int = Field(default=0, ge=0, lt=2 ** 32, description="master seed; with --worker, fixes all frames")
     split: Literal["train", "test"] = Field(default="train", description="procedural instance split")
     categories: Annotated[tuple[Category, ...], NoDecode] = Field(
-        default=parse_categories(None), description="object categories, comma-separated (default: all six)")
+        default=parse_categories(None), description="object categories, comma-separated")
     meshes: Path | None = Field(default=None,
                                 description="user meshes: DIR/<category>/*.{obj,ply,glb,gltf,stl}")
     mesh_units: Literal["m", "cm", "mm", "auto"] = Field(default="auto",
@@ -64,6 +68,8 @@ class SceneSettings(FsnetSettings):
             raise ValueError(f"min_objects {self.min_objects} > max_objects {self.max_objects}")
         if self.min_distance_m > self.max_distance_m:
             raise ValueError(f"min_distance_m {self.min_distance_m} > max_distance_m {self.max_distance_m}")
+        from fsnet.shared.render.intrinsics import check_render_intrinsics
+
         try:
             check_render_intrinsics(self.intrinsics())
         except ValueError as e:
@@ -72,17 +78,23 @@ class SceneSettings(FsnetSettings):
 
     def intrinsics(self) -> Intrinsics:
         """The camera: REAL275 scaled to width x height, with any of fx, fy, cx, cy replaced."""
+        from fsnet.shared.render.intrinsics import scaled_intrinsics
+
         base = scaled_intrinsics(REAL275_INTRINSICS, self.width, self.height)
         given = {k: v for k, v in (("fx", self.fx), ("fy", self.fy), ("cx", self.cx), ("cy", self.cy))
                  if v is not None}
         return Intrinsics(**{**base.model_dump(), **given})
 
     def scene_config(self) -> SceneConfig:
+        from fsnet.shared.render import SceneConfig
+
         return SceneConfig(objects=(self.min_objects, self.max_objects),
                            distractors=(0, self.max_distractors),
                            camera_distance_m=(self.min_distance_m, self.max_distance_m))
 
     def noise_config(self) -> DepthNoiseConfig | None:
+        from fsnet.shared.render import DepthNoiseConfig
+
         return DepthNoiseConfig() if self.depth_noise else None
 
     def generation_record(self) -> dict[str, Any]:
@@ -121,6 +133,8 @@ class DatasetSettings(SceneSettings):
     def _out_is_a_folder(cls, value: Path) -> Path:
         if value.exists() and not value.is_dir():
             raise ValueError(f"{str(value)!r} exists and is not a folder")
+        from fsnet.shared.bop.writer import check_folder
+
         check_folder(value)  # before any progress bar; the writer checks again when it claims the folder
         return value
 

@@ -20,24 +20,26 @@ class TrainSettings(ZenohSettings):
                                                   description="BOP dataset folders to train on")
     val_data: Path | None = Field(default=None, description="BOP dataset folder for periodic validation")
     subscribe: str | None = Field(default=None, description="zenoh key of live frames, e.g. fsnet/frames/**")
-    steps: int = Field(default=1000, ge=1)
+    steps: int = Field(default=1000, ge=1, description="total training steps, a resumed run's earlier ones included")
     batch_size: int | None = Field(default=None, ge=1, description="objects per step (default: the preset's)")
-    lr: float | None = Field(default=None, gt=0, le=1.0)
-    lr_decay_every: int | None = Field(default=None, ge=1)
+    lr: float | None = Field(default=None, gt=0, le=1.0, description="peak learning rate (default: the preset's)")
+    lr_decay_every: int | None = Field(default=None, ge=1, description=(
+        "steps between learning-rate drops (default: the preset's)"))
     device: str = Field(default="auto", description="auto, cpu, cuda or cuda:N")
-    bf16: bool = False
-    seed: int = Field(default=0, ge=0)
+    bf16: bool = Field(default=False, description="bf16 autocast on CUDA")
+    seed: int = Field(default=0, ge=0, description="seed of weights, sampling and augmentation")
     resume: bool = Field(default=False, description="continue the run in --out from its last checkpoint")
     init_from: Path | None = Field(default=None, description="start from this checkpoint's weights")
-    checkpoint_every: int = Field(default=500, ge=1)
-    keep_last: int = Field(default=3, ge=1)
-    val_every: int = Field(default=0, ge=0)
+    checkpoint_every: int = Field(default=500, ge=1, description="steps between checkpoints")
+    keep_last: int = Field(default=3, ge=1, description="checkpoints kept")
+    val_every: int = Field(default=0, ge=0, description="steps between validations on --val-data, 0: never")
     replay_frames: int = Field(default=256, ge=1, description="frames held for a live stream")
-    stream_timeout_s: float = Field(default=60.0, gt=0)
+    stream_timeout_s: float = Field(default=60.0, gt=0, description=(
+        "longest wait for the first frames of a live stream"))
     model_name: str = Field(default="fsnet", description="announced on fsnet/models/<name>")
     model_signing_key: SecretStr | None = Field(default=None, description=(
         "base64 Ed25519 private key that signs model announcements (make a pair with fsnet keygen); "
-        "environment only, a flag would show in ps; unset: announcements go out unsigned, and servers refuse them"))
+        "unset: announcements go out unsigned, and servers refuse them"))
     announce_grace_s: float = Field(default=10.0, ge=0, le=3600, description=(
         "after the last announcement, keep answering weights queries this long before exiting, so the final "
         "checkpoint reaches the servers"))

@@ -4,7 +4,7 @@ A checkpoint directory holds ``model.safetensors`` and ``model.json`` (the train
 shared/train/checkpoint.py; the optimizer and train state next to them are not needed here).
 ``--checkpoint`` may name such a directory, its ``model.safetensors``, or a run folder
 (``runs/<name>``, whose newest checkpoint is used). Without it the service takes the project's
-default model (shared/inference/default_model.py), else the newest checkpoint under ``runs/``, else nothing.
+default model (shared/default_model.py), else the newest checkpoint under ``runs/``, else nothing.
 
 A checkpoint is untrusted input (announcements bring one from the network): weights over
 ``MAX_WEIGHTS_BYTES`` and a ``model.json`` over :data:`MAX_MODEL_JSON_BYTES` are refused unread,

@@ -45,8 +45,8 @@ class ZenohSettings(FsnetSettings):
 
     zenoh_mode: Literal["peer", "client", "router"] = Field(
         default="peer", description="zenoh session mode")
-    zenoh_connect: Endpoints = Field(description="endpoints to connect to, comma-separated in the environment")
-    zenoh_listen: Endpoints = Field(description="endpoints to listen on, comma-separated in the environment")
+    zenoh_connect: Endpoints = Field(description="endpoints to connect to")
+    zenoh_listen: Endpoints = Field(description="endpoints to listen on")
     zenoh_multicast_scouting: bool = Field(
         default=False, description="discover peers by UDP multicast (off: it fails in containers and CI)")
     zenoh_config: Path | None = Field(
@@ -68,3 +68,14 @@ class ZenohSettings(FsnetSettings):
         if value is not None and not value.is_file():
             raise ValueError(f"zenoh config file {str(value)!r} does not exist")
         return value
+
+
+#: Where ``fsnet router`` (and the router of ``fsnet up``) listens unless told otherwise.
+ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class RouterSettings(ZenohSettings):
+    """``fsnet router``: a router session (its mode is set by the command), listening on loopback by default."""
+
+    zenoh_listen: Endpoints = Field(default_factory=lambda: [ROUTER_ENDPOINT],
+                                    description="endpoints to listen on")

@@ -9,16 +9,16 @@ from typer.testing import CliRunner
 
 from fsnet.services.cli import app
 from fsnet.services.infer.settings import InferSettings
-from fsnet.services.up import UpPlan, child_commands
+from fsnet.services.up import UpSettings, child_commands
+from fsnet.shared.default_model import DEFAULT_MODEL_DIR
 from fsnet.shared.inference.checkpoints import resolve_checkpoint
-from fsnet.shared.inference.default_model import DEFAULT_MODEL_DIR
 
 
 def test_the_default_model_is_the_shipped_one_from_an_empty_folder(tmp_path, monkeypatch, clean_fsnet_env):
     monkeypatch.chdir(tmp_path)
     assert resolve_checkpoint(DEFAULT_MODEL_DIR) == DEFAULT_MODEL_DIR
     assert InferSettings().models_dir == DEFAULT_MODEL_DIR
-    train = child_commands(UpPlan(), target_steps=10)["train"]
+    train = child_commands(UpSettings(), target_steps=10)["train"]
     assert train[train.index("--init-from") + 1] == str(DEFAULT_MODEL_DIR)
 
 

@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from fsnet.services.cli import app
-from fsnet.shared.inference.default_model import DEFAULT_MODEL_DIR
+from fsnet.shared.default_model import DEFAULT_MODEL_DIR
 from fsnet.shared.transport import free_tcp_port
 from fsnet.tools.bench.serve import estimate_body, wait_ready
 

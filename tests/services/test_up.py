@@ -87,7 +87,7 @@ def test_the_whole_pipeline(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     port = free_tcp_port()
     run_dir = tmp_path / "runs" / "e2e"
-    up = Up(["--zenoh-listen", endpoint, "--port", str(port), "--run", str(run_dir), "--workers", "2",
+    up = Up(["--zenoh-listen", endpoint, "--port", str(port), "--run-dir", str(run_dir), "--workers", "2",
              "--fps", "3", "--steps", "120", "--checkpoint-every", "6", "--batch-size", "8", "--width", "320",
              "--height", "240", "--from-scratch"], cwd=tmp_path)
     frames: list[Frame] = []

@@ -14,7 +14,7 @@ from pydantic import Field
 
 from fsnet.shared.settings import FsnetSettings
 
-DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "default"
+DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[1] / "models" / "default"
 
 
 class DefaultModelSettings(FsnetSettings):

@@ -41,7 +41,7 @@ def build_configs(settings: TrainSettings) -> tuple[TrainConfig, FSNetConfig]:
     defaults = preset_train_defaults(settings.preset)
     optim = replace(defaults.optim, lr=settings.lr or defaults.optim.lr,
                     lr_decay_every=settings.lr_decay_every or defaults.optim.lr_decay_every)
-    sample = replace(defaults.sample, crop=replace(defaults.sample.crop, n_points=model_config.num_points))
+    sample = replace(defaults.sample, crop=replace(defaults.sample.crop, n_points=model_config.n_points))
     config = replace(defaults, steps=settings.steps, batch_size=settings.batch_size or defaults.batch_size,
                      seed=settings.seed, device=settings.device, bf16=settings.bf16,
                      checkpoint_every=settings.checkpoint_every, keep_last=settings.keep_last,

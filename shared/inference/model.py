@@ -115,6 +115,6 @@ def fsnet_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], 
 
     module = build_model(model_json, weights, source=identity.origin)
     config = module.config
-    info = ModelInfo(identity.version, identity.sha256, identity.origin, config.num_points, config.preset,
+    info = ModelInfo(identity.version, identity.sha256, identity.origin, config.n_points, config.preset,
                      config.rotation.name, tuple(config.categories), identity.crop, identity.config_sha256)
     return TorchPoseModel(module, info)

@@ -6,33 +6,32 @@ It is saved as JSON next to every checkpoint, and ``config.setup()`` builds the 
 Every length a head predicts or a loss compares is expressed in ``LossConfig.length_unit_m``.
 
 A ``model.json`` is untrusted input (it arrives with model announcements, and from files), so
-:meth:`FSNetConfig.from_dict` checks every value's JSON type against its field, and
-:func:`validate` keeps every count and width within the ``MAX_*`` bounds below: generous multiples
-of the paper preset, so no network this code trains is near them. The size of the network as a
-whole has its own limit, checked before anything is allocated (shared/model/checkpoint.py).
+:meth:`FSNetConfig.from_dict` checks every value's JSON type against its field, and every count and
+width is declared with its range (:func:`fsnet.shared.config.bounded`, checked on construction)
+within the ``MAX_*`` bounds below: generous multiples of the paper preset, so no network this code
+trains is near them. Rules between fields (layer counts, categories, the point count against the
+graph) are each class's own ``__post_init__``. The size of the network as a whole has its own
+limit, checked before anything is allocated (shared/model/checkpoint.py).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import typing
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, Self
 
 from fsnet.shared.categories import CATEGORIES, MEAN_SIZE_M, SYMMETRIC_ABOUT_Y
-from fsnet.shared.config import from_dict
+from fsnet.shared.config import Config, bounded
 from fsnet.shared.model.representations import representation_class
 
 if TYPE_CHECKING:
     from fsnet.shared.model.fsnet import FSNet
 
 EncoderKind = Literal["3dgc", "pointnet"]
-ENCODERS: tuple[str, ...] = typing.get_args(EncoderKind)
 CONFIG_FORMAT_VERSION = 1
 
-MAX_POINTS = 16384  # num_points, head_points, min_object_points: 16x the paper's 1028
+MAX_POINTS = 16384  # n_points, head_points, min_segmented_points: 16x the paper's 1028
 MAX_WIDTH = 4096  # every channel width: 4x the paper's widest layer (1024)
 MAX_LAYERS = 8  # layers of each head: the paper's have at most 3
 MAX_SUPPORTS = 64  # 3DGC support directions S: the paper uses 7
@@ -40,10 +39,11 @@ MAX_POOL_RATE = 16  # the paper pools by 4
 MAX_CATEGORIES = 64  # the project has 6
 MAX_NAME_CHARS = 64  # the preset and each category name (they appear in responses, logs and metrics)
 MAX_SEED = 2**63 - 1
+MAX_NEIGHBOURS = 255
 
 
 @dataclass(frozen=True)
-class EncoderConfig:
+class EncoderConfig(Config):
     """3DGC encoder: surface conv, conv, pool, conv, conv, pool, conv (the FS-Net / GPV stack).
 
     ``kind="pointnet"`` swaps it for a plain PointNet of the same widths (the ablation's "w/o 3DGC"):
@@ -51,32 +51,51 @@ class EncoderConfig:
     """
 
     kind: EncoderKind = "3dgc"
-    surface_channels: int = 128
-    channels: tuple[int, int, int, int] = (128, 256, 256, 512)
-    supports: int = 7  # S support directions per output channel
-    neighbours: int = 10  # k; after each pooling k = min(k, N_level // 8), as in the public code
-    pool_rate: int = 4
-    pool_neighbours: int = 4  # a pooled point takes the max over itself and this many nearest points
+    surface_channels: int = bounded(128, ge=1, le=MAX_WIDTH)
+    channels: tuple[int, int, int, int] = bounded((128, 256, 256, 512), ge=1, le=MAX_WIDTH)
+    supports: int = bounded(7, ge=1, le=MAX_SUPPORTS)  # S support directions per output channel
+    # k; after each pooling k = min(k, N_level // 8), as in the public code
+    neighbours: int = bounded(10, ge=1, le=MAX_NEIGHBOURS)
+    pool_rate: int = bounded(4, ge=1, le=MAX_POOL_RATE)
+    # a pooled point takes the max over itself and this many nearest points (at most neighbours)
+    pool_neighbours: int = bounded(4, ge=1, le=MAX_NEIGHBOURS)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.pool_neighbours > self.neighbours:
+            raise ValueError(f"EncoderConfig.pool_neighbours must be in [1, neighbours={self.neighbours}], "
+                             f"got {self.pool_neighbours}")
 
 
 @dataclass(frozen=True)
-class HeadsConfig:
-    """Widths of the heads; every per-point layer is a 1x1 convolution written as a Linear."""
+class HeadsConfig(Config):
+    """Widths of the heads; every per-point layer is a 1x1 convolution written as a Linear.
 
-    seg_channels: tuple[int, ...] = (512, 512)
-    rec_channels: tuple[int, ...] = (512, 512)
-    rot_point_channels: tuple[int, ...] = (1024, 256)  # per point (BN, ReLU), then max over points
-    rot_global_channels: tuple[int, ...] = (256,)
-    residual_point_channels: tuple[int, ...] = (128, 256, 512)
-    residual_global_channels: tuple[int, ...] = (256, 128)
-    dropout: float = 0.2  # before the last layer of the rotation and residual heads (FS-Net)
+    Each ``*_channels`` field lists one width per layer: 1 to :data:`MAX_LAYERS` layers.
+    """
+
+    seg_channels: tuple[int, ...] = bounded((512, 512), ge=1, le=MAX_WIDTH)
+    rec_channels: tuple[int, ...] = bounded((512, 512), ge=1, le=MAX_WIDTH)
+    # per point (BN, ReLU), then max over points
+    rot_point_channels: tuple[int, ...] = bounded((1024, 256), ge=1, le=MAX_WIDTH)
+    rot_global_channels: tuple[int, ...] = bounded((256,), ge=1, le=MAX_WIDTH)
+    residual_point_channels: tuple[int, ...] = bounded((128, 256, 512), ge=1, le=MAX_WIDTH)
+    residual_global_channels: tuple[int, ...] = bounded((256, 128), ge=1, le=MAX_WIDTH)
+    dropout: float = bounded(0.2, ge=0, lt=1)  # before the last layer of the rotation and residual heads (FS-Net)
     # False: no residual PointNet; translation = mean of the segmented points, size = the category mean
     # (the paper's "w/o residual" ablation).
     residual: bool = True
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for f in dataclasses.fields(self):
+            if f.name.endswith("_channels") and not 1 <= len(getattr(self, f.name)) <= MAX_LAYERS:
+                raise ValueError(f"HeadsConfig.{f.name} must have 1 to {MAX_LAYERS} layers, "
+                                 f"got {len(getattr(self, f.name))}")
+
 
 @dataclass(frozen=True)
-class RotationConfig:
+class RotationConfig(Config):
     """Rotation representation and its parameters (docs/model.md gives the equations).
 
     ``fvr``: the flexible vector-based rotation: the green vector ``L_g R Q e_y`` and the red vector
@@ -88,25 +107,25 @@ class RotationConfig:
 
     name: str = "fvr"
     decoupled: bool = True
-    theta_r_deg: float = 0.0  # green vector's rotation about the red vector
+    theta_r_deg: float = 0.0  # green vector's rotation about the red vector (any finite angle)
     theta_g_deg: float = 0.0  # red vector's rotation about the green vector
-    length_g: float = 1.0
-    length_r: float = 1.0
-    corner_half_extent: float = 1.0  # ``corners``: the cube [-h, h]^3
+    length_g: float = bounded(1.0, gt=0)
+    length_r: float = bounded(1.0, gt=0)
+    corner_half_extent: float = bounded(1.0, gt=0)  # ``corners``: the cube [-h, h]^3
 
 
 @dataclass(frozen=True)
-class LossConfig:
+class LossConfig(Config):
     """Loss weights (``total = sum weight * term``) and how each term is computed."""
 
-    seg: float = 1.0
-    rec: float = 0.025
-    rot: float = 3.0
-    trans: float = 0.1
-    size: float = 0.1
+    seg: float = bounded(1.0, ge=0)
+    rec: float = bounded(0.025, ge=0)
+    rot: float = bounded(3.0, ge=0)
+    trans: float = bounded(0.1, ge=0)
+    size: float = bounded(0.1, ge=0)
     rotation_loss: Literal["mse", "smooth_l1"] = "mse"
-    smooth_l1_beta: float = 1.0
-    length_unit_m: float = 0.01  # residuals and reconstruction are predicted and compared in cm
+    smooth_l1_beta: float = bounded(1.0, ge=0)
+    length_unit_m: float = bounded(0.01, gt=0)  # residuals and reconstruction are predicted and compared in cm
 
 
 def _default_mean_sizes() -> tuple[tuple[float, float, float], ...]:
@@ -114,13 +133,19 @@ def _default_mean_sizes() -> tuple[tuple[float, float, float], ...]:
 
 
 @dataclass(frozen=True)
-class FSNetConfig:
-    """The whole network. ``preset`` names the configuration a checkpoint was trained with."""
+class FSNetConfig(Config):
+    """The whole network. ``preset`` names the configuration a checkpoint was trained with.
+
+    ``n_points`` is the crop's ``CropConfig.n_points``; files saved before the renames say
+    ``num_points`` and ``min_object_points``, which :meth:`from_dict` still reads.
+    """
 
     preset: str = "paper"
-    num_points: int = 1028  # points per object crop the data path samples
-    head_points: int = 512  # segmented points resampled for the rotation, reconstruction, residual heads
-    min_object_points: int = 16  # fewer marked object points: fall back to the most object-like points
+    n_points: int = bounded(1028, ge=1, le=MAX_POINTS, former="num_points")  # points per object crop
+    # segmented points resampled for the rotation, reconstruction and residual heads
+    head_points: int = bounded(512, ge=1, le=MAX_POINTS)
+    # fewer segmented (object-marked) points than this: the heads fall back to the most object-like points
+    min_segmented_points: int = bounded(16, ge=1, le=MAX_POINTS, former="min_object_points")
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     heads: HeadsConfig = field(default_factory=HeadsConfig)
     rotation: RotationConfig = field(default_factory=RotationConfig)
@@ -128,10 +153,34 @@ class FSNetConfig:
     categories: tuple[str, ...] = CATEGORIES
     mean_size_m: tuple[tuple[float, float, float], ...] = field(default_factory=_default_mean_sizes)
     symmetric_categories: tuple[str, ...] = tuple(c for c in CATEGORIES if c in SYMMETRIC_ABOUT_Y)
-    eval_seed: int = 0  # seeds point selection and pooling in eval mode: the same input, the same output
+    # seeds point selection and pooling in eval mode: the same input, the same output
+    eval_seed: int = bounded(0, ge=0, le=MAX_SEED)
 
     def __post_init__(self) -> None:
-        validate(self)
+        """The rules between fields; each field's own range the base has checked."""
+        super().__post_init__()
+        representation_class(self.rotation)
+        self._check_names()
+        if len(self.mean_size_m) != len(self.categories):
+            raise ValueError("mean_size_m needs one (x, y, z) per category")
+        if not all(math.isfinite(v) and v > 0 for size in self.mean_size_m for v in size):
+            raise ValueError("mean_size_m: every extent must be a positive finite number of metres")
+        if not set(self.symmetric_categories) <= set(self.categories):
+            raise ValueError("symmetric_categories must be among categories")
+        enc = self.encoder
+        if enc.neighbours >= self.n_points or self.n_points // enc.pool_rate**2 < 2:
+            raise ValueError(f"FSNetConfig.n_points={self.n_points} is too few for encoder.neighbours="
+                             f"{enc.neighbours} and two poolings by {enc.pool_rate}")
+
+    def _check_names(self) -> None:
+        if not 1 <= len(self.preset) <= MAX_NAME_CHARS:
+            raise ValueError(f"preset must have 1 to {MAX_NAME_CHARS} characters, got {len(self.preset)}")
+        if not 1 <= len(self.categories) <= MAX_CATEGORIES:
+            raise ValueError(f"categories: 1 to {MAX_CATEGORIES} needed, got {len(self.categories)}")
+        if len(set(self.categories)) != len(self.categories):
+            raise ValueError(f"categories must be distinct, got {self.categories}")
+        if not all(1 <= len(c) <= MAX_NAME_CHARS for c in self.categories):
+            raise ValueError(f"categories: every name must have 1 to {MAX_NAME_CHARS} characters")
 
     def setup(self, impl: Literal["fast", "reference"] = "fast") -> FSNet:
         """Build the network this config describes (``reference``: the eager baseline, same weights)."""
@@ -140,101 +189,15 @@ class FSNetConfig:
         return FSNet(self, impl=impl)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"format_version": CONFIG_FORMAT_VERSION, **dataclasses.asdict(self)}
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+        return {"format_version": CONFIG_FORMAT_VERSION, **super().to_dict()}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> FSNetConfig:
+    def from_dict(cls, data: Any) -> Self:
+        """The config a model.json's ``config`` object describes (``format_version`` must be this code's)."""
+        if not isinstance(data, dict):
+            raise ValueError(f"FSNetConfig: expected a JSON object, got {type(data).__name__}")
         data = dict(data)
         version = data.pop("format_version", None)
         if version != CONFIG_FORMAT_VERSION:
             raise ValueError(f"model config format_version {version!r}, this code reads {CONFIG_FORMAT_VERSION}")
-        return from_dict(cls, data)
-
-    @classmethod
-    def from_json(cls, text: str) -> FSNetConfig:
-        return cls.from_dict(json.loads(text))
-
-
-def validate(config: FSNetConfig) -> None:
-    """Raise ``ValueError`` naming the first inconsistent or out-of-bounds field."""
-    enc = config.encoder
-    if enc.kind not in ENCODERS:
-        raise ValueError(f"unknown encoder kind {enc.kind!r}; one of {ENCODERS}")
-    representation_class(config.rotation)
-    _check_names(config)
-    if len(config.mean_size_m) != len(config.categories):
-        raise ValueError("mean_size_m needs one (x, y, z) per category")
-    if not all(math.isfinite(v) and v > 0 for size in config.mean_size_m for v in size):
-        raise ValueError("mean_size_m: every extent must be a positive finite number of metres")
-    if not set(config.symmetric_categories) <= set(config.categories):
-        raise ValueError("symmetric_categories must be among categories")
-    _check_counts(config)
-    smallest = config.num_points // enc.pool_rate**2
-    if enc.neighbours >= config.num_points or smallest < 2:
-        raise ValueError(f"num_points={config.num_points} is too few for k={enc.neighbours} and two poolings "
-                         f"by {enc.pool_rate}")
-    if not 1 <= enc.pool_neighbours <= enc.neighbours:
-        raise ValueError("pool_neighbours must be in [1, neighbours]")
-    if config.loss.rotation_loss not in ("mse", "smooth_l1"):
-        raise ValueError(f"rotation_loss {config.loss.rotation_loss!r}: 'mse' or 'smooth_l1'")
-    _check_reals(config)
-
-
-def _check_names(config: FSNetConfig) -> None:
-    if not 1 <= len(config.preset) <= MAX_NAME_CHARS:
-        raise ValueError(f"preset must have 1 to {MAX_NAME_CHARS} characters, got {len(config.preset)}")
-    if not 1 <= len(config.categories) <= MAX_CATEGORIES:
-        raise ValueError(f"categories: 1 to {MAX_CATEGORIES} needed, got {len(config.categories)}")
-    if len(set(config.categories)) != len(config.categories):
-        raise ValueError(f"categories must be distinct, got {config.categories}")
-    if not all(1 <= len(c) <= MAX_NAME_CHARS for c in config.categories):
-        raise ValueError(f"categories: every name must have 1 to {MAX_NAME_CHARS} characters")
-
-
-def _in_range(name: str, value: int, low: int, high: int) -> None:
-    if not low <= value <= high:
-        raise ValueError(f"{name} must be in [{low}, {high}], got {value}")
-
-
-def _check_counts(config: FSNetConfig) -> None:
-    """Every point count, width, layer count and graph parameter within its ``MAX_*`` bound."""
-    enc, heads = config.encoder, config.heads
-    for name in ("num_points", "head_points", "min_object_points"):
-        _in_range(name, getattr(config, name), 1, MAX_POINTS)
-    _in_range("encoder.surface_channels", enc.surface_channels, 1, MAX_WIDTH)
-    for i, width in enumerate(enc.channels):
-        _in_range(f"encoder.channels[{i}]", width, 1, MAX_WIDTH)
-    _in_range("encoder.supports", enc.supports, 1, MAX_SUPPORTS)
-    _in_range("encoder.neighbours", enc.neighbours, 1, 255)
-    _in_range("encoder.pool_rate", enc.pool_rate, 1, MAX_POOL_RATE)
-    for f in dataclasses.fields(heads):
-        if f.name.endswith("_channels"):
-            widths = getattr(heads, f.name)
-            _in_range(f"heads.{f.name} (layers)", len(widths), 1, MAX_LAYERS)
-            for i, width in enumerate(widths):
-                _in_range(f"heads.{f.name}[{i}]", width, 1, MAX_WIDTH)
-    _in_range("eval_seed", config.eval_seed, 0, MAX_SEED)
-
-
-def _check_reals(config: FSNetConfig) -> None:
-    """Every real-valued field finite, and within the range its meaning allows."""
-    rot, loss = config.rotation, config.loss
-    angles = {"rotation.theta_r_deg": rot.theta_r_deg, "rotation.theta_g_deg": rot.theta_g_deg}
-    non_negative = {f"loss.{name}": getattr(loss, name) for name in ("seg", "rec", "rot", "trans", "size",
-                                                                     "smooth_l1_beta")}
-    positive = {"rotation.length_g": rot.length_g, "rotation.length_r": rot.length_r,
-                "rotation.corner_half_extent": rot.corner_half_extent, "loss.length_unit_m": loss.length_unit_m}
-    for name, value in {**angles, **non_negative, **positive, "heads.dropout": config.heads.dropout}.items():
-        if not math.isfinite(value):
-            raise ValueError(f"{name} must be finite, got {value}")
-    for name, value in non_negative.items():
-        if value < 0:
-            raise ValueError(f"{name} must be >= 0, got {value}")
-    for name, value in positive.items():
-        if value <= 0:
-            raise ValueError(f"{name} must be positive, got {value}")
-    if not 0 <= config.heads.dropout < 1:
-        raise ValueError(f"heads.dropout must be in [0, 1), got {config.heads.dropout}")
+        return super().from_dict(data)

@@ -92,7 +92,7 @@ class FSNet(nn.Module):
         B, N, _ = points.shape
         if N // cfg.encoder.pool_rate**2 < 2 or N <= cfg.encoder.neighbours:
             raise ValueError(f"{N} points are too few for this network (k={cfg.encoder.neighbours}, two poolings "
-                             f"by {cfg.encoder.pool_rate}); the preset samples {cfg.num_points}")
+                             f"by {cfg.encoder.pool_rate}); the preset samples {cfg.n_points}")
         if category.shape != (B,):
             raise ValueError(f"category must be (B,) = ({B},), got {tuple(category.shape)}")
         if generator is None and not self.training:
@@ -111,7 +111,7 @@ class FSNet(nn.Module):
         seg_logits = self.segmentation_head(features, self.impl)
         mask = seg_logits.argmax(dim=-1) == 1 if object_mask is None else object_mask.bool()
         score = seg_logits[..., 1] - seg_logits[..., 0]
-        selection = select_object_points(x, mask, score, cfg.head_points, cfg.min_object_points, generator)
+        selection = select_object_points(x, mask, score, cfg.head_points, cfg.min_segmented_points, generator)
         index = selection.index
 
         object_global = features.map_at(len(features.maps) - 1, index).max(dim=1).values

@@ -26,7 +26,7 @@ def cpu_config() -> FSNetConfig:
     """
     return FSNetConfig(
         preset="cpu",
-        num_points=512,
+        n_points=512,
         head_points=256,
         encoder=EncoderConfig(surface_channels=32, channels=(32, 64, 64, 128)),
         heads=HeadsConfig(seg_channels=(128, 128), rec_channels=(128, 128), rot_point_channels=(256, 64),

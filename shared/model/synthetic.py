@@ -58,12 +58,12 @@ def _box_points(size: np.ndarray, rotation: np.ndarray, translation: np.ndarray,
     return pts @ rotation.T + translation
 
 
-def synthetic_batch(num_points: int, batch_size: int, seed: int = 0, categories: tuple[str, ...] = CATEGORIES,
+def synthetic_batch(n_points: int, batch_size: int, seed: int = 0, categories: tuple[str, ...] = CATEGORIES,
                     object_fraction: float = 0.6, upright: bool = True) -> dict[str, torch.Tensor]:
     """A batch in the model's input contract, with exact labels.
 
     Args:
-        num_points: N points per crop.
+        n_points: N points per crop.
         batch_size: B crops; categories cycle through ``categories`` (indices into CATEGORIES).
         seed: everything is drawn from ``numpy.random.default_rng(seed)``.
         object_fraction: share of the N points on the box.
@@ -78,13 +78,13 @@ def synthetic_batch(num_points: int, batch_size: int, seed: int = 0, categories:
     sizes = np.array([MEAN_SIZE_M[c] for c in names]) * rng.uniform(0.8, 1.2, (batch_size, 3))
     translations = np.stack([rng.uniform(-0.15, 0.15, batch_size), rng.uniform(-0.1, 0.1, batch_size),
                              rng.uniform(0.5, 1.1, batch_size)], -1)
-    n_obj = int(round(num_points * object_fraction))
-    points = np.empty((batch_size, num_points, 3))
-    seg = np.zeros((batch_size, num_points), dtype=np.int64)
+    n_obj = int(round(n_points * object_fraction))
+    points = np.empty((batch_size, n_points, 3))
+    seg = np.zeros((batch_size, n_points), dtype=np.int64)
     for b in range(batch_size):
         obj = _box_points(sizes[b], rotations[b], translations[b], n_obj, rng)
         radius = 0.6 * np.linalg.norm(sizes[b])
-        n_bg = num_points - n_obj
+        n_bg = n_points - n_obj
         n_plane = n_bg // 2
         floor_y = obj[:, 1].max()  # camera y points down: the lowest visible point
         plane = translations[b] + np.stack([rng.uniform(-radius, radius, n_plane), np.zeros(n_plane),
@@ -93,7 +93,7 @@ def synthetic_batch(num_points: int, batch_size: int, seed: int = 0, categories:
         clutter = translations[b] + rng.uniform(-radius, radius, (n_bg - n_plane, 3))
         pts = np.concatenate([obj, plane, clutter])
         labels = np.concatenate([np.ones(n_obj, dtype=np.int64), np.zeros(n_bg, dtype=np.int64)])
-        order = rng.permutation(num_points)
+        order = rng.permutation(n_points)
         points[b], seg[b] = pts[order], labels[order]
     return {
         "points": torch.from_numpy(points).float(),

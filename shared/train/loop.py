@@ -119,7 +119,7 @@ class Trainer:
         config = config_from_json(ckpt.model_json, expected_preset=self.model_config.preset, source=str(ckpt.path))
         if config.to_dict() != self.model_config.to_dict():
             raise ModelCheckpointError(f"{ckpt.path} was trained with another {config.preset!r} configuration "
-                                       f"(rotation {config.rotation.name}, {config.num_points} points) than this run")
+                                       f"(rotation {config.rotation.name}, {config.n_points} points) than this run")
         try:
             self.model.load_state_dict(ckpt.model_state, strict=True)
         except RuntimeError as e:

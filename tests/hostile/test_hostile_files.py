@@ -57,7 +57,7 @@ def source() -> tuple[TrainConfig, BatchSource]:
     rng = np.random.default_rng(0)
     frames = [table_scene(INTRINSICS, rng, n_objects=3, seq=i, depth_noise_m=0.001) for i in range(4)]
     defaults = preset_train_defaults("cpu")
-    crop = dataclasses.replace(defaults.sample.crop, n_points=preset_config("cpu").num_points)
+    crop = dataclasses.replace(defaults.sample.crop, n_points=preset_config("cpu").n_points)
     config = dataclasses.replace(defaults, batch_size=4, log_every=1, sample=dataclasses.replace(defaults.sample,
                                                                                                  crop=crop))
     batches = BatchSource(ReplayBuffer(len(frames), config.sample))

@@ -12,6 +12,8 @@ from fsnet.shared.augment.rigid import RigidPerturbConfig
 from fsnet.shared.config import Config
 from fsnet.shared.data import CropConfig
 from fsnet.shared.data.samples import SampleConfig
+from fsnet.shared.model import preset_config
+from fsnet.shared.model.checkpoint import config_from_json
 from fsnet.shared.model.config import FSNetConfig
 from fsnet.shared.train.config import OptimConfig, TrainConfig
 from fsnet.shared.train.presets import TRAIN_PRESETS
@@ -56,11 +58,28 @@ def test_a_train_config_loads_back_equal_from_its_file(tmp_path, config):
 
 
 def test_the_model_config_uses_the_same_loader():
-    config = FSNetConfig(num_points=512, head_points=256)
+    config = FSNetConfig(n_points=512, head_points=256)
     assert FSNetConfig.from_json(config.to_json()) == config
+    assert config.to_dict()["format_version"] == 1 and config.to_dict()["n_points"] == 512
+
+
+def test_the_shipped_model_json_loads_and_agrees_with_its_crop():
+    """models/default/model.json predates the renames (num_points, min_object_points) and is not rewritten."""
     shipped = json.loads(DEFAULT_MODEL_JSON.read_text())
-    assert FSNetConfig.from_dict(shipped["config"]).preset == shipped["preset"]
-    assert CropConfig.from_dict(shipped["metadata"]["crop"]).n_points == shipped["config"]["num_points"]
+    config = config_from_json(shipped, expected_preset=shipped["preset"], source=str(DEFAULT_MODEL_JSON))
+    assert config == preset_config(shipped["preset"])
+    assert CropConfig.from_dict(shipped["metadata"]["crop"]).n_points == config.n_points
+
+
+def test_a_model_json_with_the_former_names_loads_to_the_same_config():
+    config = dataclasses.replace(preset_config("cpu"), n_points=384, min_segmented_points=24)
+    old = config.to_dict()
+    old["num_points"], old["min_object_points"] = old.pop("n_points"), old.pop("min_segmented_points")
+    assert FSNetConfig.from_dict(old) == config
+    assert FSNetConfig.from_json(json.dumps(old)) == config
+    old["num_points"] = 0
+    with pytest.raises(ValueError, match=r"FSNetConfig\.n_points must be in \[1, 16384\], got 0"):
+        FSNetConfig.from_dict(old)
 
 
 @pytest.mark.parametrize("data, message", [

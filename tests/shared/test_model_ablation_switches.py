@@ -17,7 +17,7 @@ NO_RESIDUAL = dataclasses.replace(BASE, heads=dataclasses.replace(BASE.heads, re
 
 def _batch(seed: int = 0, b: int = 3) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
-    points = torch.randn(b, BASE.num_points, 3, generator=g) * 0.04 + torch.tensor([0.05, -0.02, 0.8])
+    points = torch.randn(b, BASE.n_points, 3, generator=g) * 0.04 + torch.tensor([0.05, -0.02, 0.8])
     seg = (points[..., 2] < 0.8).long()
     q = torch.linalg.qr(torch.randn(b, 3, 3, generator=g)).Q
     rotation = q * torch.linalg.det(q)[:, None, None]
@@ -103,5 +103,5 @@ def test_the_switches_round_trip_through_json_and_older_configs_get_the_defaults
     del old["encoder"]["kind"], old["heads"]["residual"]
     restored = FSNetConfig.from_dict(old)
     assert restored.encoder.kind == "3dgc" and restored.heads.residual is True
-    with pytest.raises(ValueError, match="encoder kind"):
+    with pytest.raises(ValueError, match=r"EncoderConfig\.kind must be one of \('3dgc', 'pointnet'\), got 'dgcnn'"):
         dataclasses.replace(BASE, encoder=dataclasses.replace(BASE.encoder, kind="dgcnn"))

@@ -14,6 +14,7 @@ from fsnet.shared.model import (
     EncoderConfig,
     FSNet,
     FSNetConfig,
+    LossConfig,
     ModelCheckpointError,
     PresetMismatchError,
     RotationConfig,
@@ -33,7 +34,7 @@ def trained(tmp_path_factory):
     torch.manual_seed(0)
     cfg = preset_config("cpu", rotation=RotationConfig(name="fvr", theta_r_deg=30.0, length_g=10.0, length_r=10.0))
     model = cfg.setup()
-    b = synthetic_batch(cfg.num_points, 4, seed=0)
+    b = synthetic_batch(cfg.n_points, 4, seed=0)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(2):  # move weights and BN statistics away from their initial values
         loss = model.loss(model(b["points"], b["category"], object_mask=b["seg"]), b)["total"]
@@ -152,22 +153,27 @@ def test_a_config_over_the_size_limit_is_refused_without_building_it():
 
 
 @pytest.mark.parametrize("path, value, message", [
-    ("num_points", "512", "num_points: expected int, got str"),
-    ("num_points", 10**9, r"num_points must be in \[1, 16384\]"),
+    ("n_points", "512", "n_points: expected int, got str"),
+    ("n_points", 10**9, r"FSNetConfig\.n_points must be in \[1, 16384\], got 1000000000"),
     ("head_points", False, "head_points: expected int, got bool"),
-    ("eval_seed", -1, "eval_seed must be in"),
+    ("min_segmented_points", 0, r"FSNetConfig\.min_segmented_points must be in \[1, 16384\], got 0"),
+    ("eval_seed", -1, r"FSNetConfig\.eval_seed must be in \[0, 9223372036854775807\], got -1"),
     ("preset", "p" * 65, "preset must have 1 to 64 characters"),
     ("encoder.channels", [32, 64, 64], "encoder.channels: expected 4 values, got 3"),
-    ("encoder.supports", 65, r"encoder.supports must be in \[1, 64\]"),
-    ("encoder.neighbours", 0, r"encoder.neighbours must be in \[1, 255\]"),
+    ("encoder.channels", [32, 64, 0, 128], r"encoder: EncoderConfig\.channels must be in \[1, 4096\], got \(32, 64, 0"),
+    ("encoder.supports", 65, r"encoder: EncoderConfig\.supports must be in \[1, 64\], got 65"),
+    ("encoder.neighbours", 0, r"EncoderConfig\.neighbours must be in \[1, 255\], got 0"),
+    ("encoder.pool_neighbours", 11, r"EncoderConfig\.pool_neighbours must be in \[1, neighbours=10\], got 11"),
     ("encoder.kind", "dgcnn", "encoder.kind: 'dgcnn' is not one of"),
-    ("heads.residual_point_channels", [], r"heads.residual_point_channels \(layers\) must be in \[1, 8\]"),
-    ("heads.seg_channels", [4097], r"heads.seg_channels\[0\] must be in \[1, 4096\]"),
-    ("heads.dropout", 1.0, r"heads.dropout must be in \[0, 1\)"),
+    ("heads.residual_point_channels", [], r"HeadsConfig\.residual_point_channels must have 1 to 8 layers, got 0"),
+    ("heads.seg_channels", [4097], r"heads: HeadsConfig\.seg_channels must be in \[1, 4096\], got \(4097,\)"),
+    ("heads.dropout", 1.0, r"HeadsConfig\.dropout must be in \[0, 1\), got 1\.0"),
     ("heads.residual", 1, "heads.residual: expected bool, got int"),
-    ("rotation.corner_half_extent", 0.0, "rotation.corner_half_extent must be positive"),
-    ("loss.seg", -1.0, "loss.seg must be >= 0"),
-    ("loss.length_unit_m", float("inf"), "loss.length_unit_m must be finite"),
+    ("rotation.corner_half_extent", 0.0, r"rotation: RotationConfig\.corner_half_extent must be > 0, got 0\.0"),
+    ("rotation.theta_r_deg", float("nan"), r"RotationConfig\.theta_r_deg must be finite, got nan"),
+    ("loss.seg", -1.0, r"loss: LossConfig\.seg must be >= 0, got -1\.0"),
+    ("loss.length_unit_m", float("inf"), r"LossConfig\.length_unit_m must be finite, got inf"),
+    ("loss.rotation_loss", "l1", "loss.rotation_loss: 'l1' is not one of"),
     ("categories", [], r"categories: 1 to 64 needed, got 0"),
     ("mean_size_m", [[0.1, 0.1, -0.1]] * 6, "mean_size_m: every extent must be a positive finite number"),
     ("mean_size_m", [[0.1, 0.1]] * 6, r"mean_size_m\[0\]: expected 3 values, got 2"),
@@ -197,8 +203,12 @@ def test_config_json_round_trip_and_validation():
     assert FSNetConfig.from_json(custom.to_json()).rotation.name == "euler"
     with pytest.raises(ValueError, match="format_version"):
         FSNetConfig.from_dict({**preset_config("cpu").to_dict(), "format_version": 99})
-    with pytest.raises(ValueError, match="too few"):
-        FSNetConfig(num_points=20)
+    with pytest.raises(ValueError, match=r"FSNetConfig\.n_points=20 is too few for encoder\.neighbours=10"):
+        FSNetConfig(n_points=20)
+    with pytest.raises(ValueError, match=r"LossConfig\.rotation_loss must be one of \('mse', 'smooth_l1'\)"):
+        LossConfig(rotation_loss="l1")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"EncoderConfig\.kind must be one of \('3dgc', 'pointnet'\)"):
+        EncoderConfig(kind="dgcnn")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="unknown preset"):
         preset_config("gpu")
 

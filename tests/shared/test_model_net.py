@@ -40,14 +40,14 @@ def test_output_contract(batch):
         if value.is_floating_point():
             assert torch.isfinite(value).all(), field.name
     # A representation without vectors leaves them out.
-    quat = FSNetConfig(preset="cpu", num_points=512, encoder=cfg.encoder, heads=cfg.heads,
+    quat = FSNetConfig(preset="cpu", n_points=512, encoder=cfg.encoder, heads=cfg.heads,
                        rotation=RotationConfig(name="quaternion", decoupled=False)).setup().eval()
     assert quat(batch["points"], batch["category"]).green_vector is None
 
 
 def test_paper_preset_runs_and_has_the_paper_widths():
     cfg = preset_config("paper")
-    assert (cfg.num_points, cfg.encoder.surface_channels, cfg.encoder.channels) == (1028, 128, (128, 256, 256, 512))
+    assert (cfg.n_points, cfg.encoder.surface_channels, cfg.encoder.channels) == (1028, 128, (128, 256, 256, 512))
     assert (cfg.encoder.supports, cfg.encoder.neighbours) == (7, 10)
     model = cfg.setup().eval()
     b = synthetic_batch(1028, 2, seed=1)
@@ -59,7 +59,7 @@ def test_paper_preset_runs_and_has_the_paper_widths():
 
 
 def _tiny_config(**rotation):
-    return FSNetConfig(preset="tiny", num_points=128, head_points=64,
+    return FSNetConfig(preset="tiny", n_points=128, head_points=64,
                        encoder=dataclasses.replace(preset_config("cpu").encoder, surface_channels=8,
                                                    channels=(8, 16, 16, 32)),
                        heads=HeadsConfig(seg_channels=(16,), rec_channels=(16,), rot_point_channels=(32, 16),
@@ -196,7 +196,7 @@ def test_overfits_a_tiny_fixed_set(one_thread):
     cfg = preset_config("cpu")
     model = cfg.setup()
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
-    b = synthetic_batch(cfg.num_points, 6, seed=1)
+    b = synthetic_batch(cfg.n_points, 6, seed=1)
 
     def evaluate():
         model.eval()

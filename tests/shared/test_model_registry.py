@@ -53,7 +53,7 @@ def columns():
 
 def _tiny_json(decoupled: bool) -> dict:
     """A small network's model.json config, naming the toy as the JSON of a checkpoint would."""
-    cfg = FSNetConfig(preset="tiny", num_points=128, head_points=64,
+    cfg = FSNetConfig(preset="tiny", n_points=128, head_points=64,
                       encoder=dataclasses.replace(preset_config("cpu").encoder, surface_channels=8,
                                                   channels=(8, 16, 16, 32)),
                       heads=HeadsConfig(seg_channels=(16,), rec_channels=(16,), rot_point_channels=(16,),

@@ -35,7 +35,7 @@ def small_run(frames, steps: int, **overrides) -> tuple[TrainConfig, BatchSource
     model_config = preset_config("cpu")
     defaults = preset_train_defaults("cpu")
     sample = dataclasses.replace(defaults.sample, crop=dataclasses.replace(defaults.sample.crop,
-                                                                           n_points=model_config.num_points))
+                                                                           n_points=model_config.n_points))
     config = dataclasses.replace(defaults, steps=steps, batch_size=4, checkpoint_every=3, log_every=1,
                                  sample=sample, **overrides)
     source = BatchSource(ReplayBuffer(len(frames), config.sample))

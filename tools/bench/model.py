@@ -96,14 +96,14 @@ def bench_preset(name: str, device: torch.device, train_batch: int = 32, train_s
 
     model.eval()
     for b in (1, 8):
-        batch = _to(synthetic_batch(config.num_points, b, seed=b), device)
+        batch = _to(synthetic_batch(config.n_points, b, seed=b), device)
         with torch.inference_mode():
             s = _best_seconds(lambda batch=batch: model(batch["points"], batch["category"]),
                               infer_repeats if b == 1 else max(3, infer_repeats // 4), 3, device)
         figures[f"{name}_infer_ms_b{b}"] = 1e3 * s / b
         say(f"{name}: inference at batch {b}: {figures[f'{name}_infer_ms_b{b}']:.2f} ms per object")
 
-    train = _to(synthetic_batch(config.num_points, train_batch, seed=0), device)
+    train = _to(synthetic_batch(config.n_points, train_batch, seed=0), device)
     model.train()
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
     _train_step(model, optimizer, train)  # warm-up (kernel build, allocator)

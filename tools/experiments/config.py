@@ -85,7 +85,7 @@ class Budget:
         optim = dataclasses.replace(defaults.optim, lr_decay_every=self.lr_decay_every,
                                     warmup_steps=self.warmup_steps)
         sample = dataclasses.replace(defaults.sample,
-                                     crop=dataclasses.replace(defaults.sample.crop, n_points=model.num_points))
+                                     crop=dataclasses.replace(defaults.sample.crop, n_points=model.n_points))
         augment = defaults.augment
         if not deform:
             augment = dataclasses.replace(augment, deform=DeformConfig(probability=0.0))

@@ -159,6 +159,9 @@ def evaluate(
     seed: Annotated[int, typer.Option(min=0, help="seed of point sampling and box jitter")] = 0,
     max_frames: Annotated[int | None, typer.Option(min=1, help="evaluate only the first N frames")] = None,
     overlays: Annotated[int, typer.Option(min=0, help="qualitative overlay images to draw")] = 8,
+    draws_per_object: Annotated[int, typer.Option(min=1, help="poses averaged per object, as fsnet serve's "
+                                                  "--draws-per-object")] = InferSettings.model_fields[
+                                                      "draws_per_object"].default,
 ) -> None:
     """Evaluate a checkpoint on a BOP dataset: NOCS metrics done right, tables, plots and overlays."""
     if boxes not in ("gt", "jitter"):
@@ -172,7 +175,7 @@ def evaluate(
     model = settings_or_exit(DefaultModelSettings).models_dir if checkpoint == "default" else checkpoint
     try:
         summary, files = evaluate_checkpoint(model, data, out, boxes=boxes, seed=seed, max_frames=max_frames,
-                                             n_overlays=overlays)
+                                             n_overlays=overlays, draws_per_object=draws_per_object)
     except (ModelLoadError, ValueError, FileNotFoundError) as e:
         raise fail(str(e)) from None
     typer.echo((out / "metrics.md").read_text())

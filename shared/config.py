@@ -131,6 +131,9 @@ def from_dict(cls: type, data: Any, path: str = "") -> Any:
         raise ValueError(f"{where}: expected a JSON object, got {type(data).__name__}")
     fields = dataclasses.fields(cls)
     renamed = {f.metadata[_FORMER]: f.name for f in fields if _FORMER in f.metadata and f.metadata[_FORMER] in data}
+    both = sorted(f"{old}/{new}" for old, new in renamed.items() if new in data)
+    if both:  # which one would win is an accident of key order
+        raise ValueError(f"{where}: a field given under its former and its current name: {', '.join(both)}")
     data = {renamed.get(key, key): value for key, value in data.items()}
     unknown = set(data) - {f.name for f in fields}
     if unknown:

@@ -77,6 +77,8 @@ def bench_serve(
     url: Annotated[str | None, _opt("measure this running server instead of starting one")] = None,
     requests: Annotated[int, typer.Option(min=10, help="requests per sequential phase")] = 200,
     clients: Annotated[int, typer.Option(min=1, help="concurrent clients")] = 8,
+    draws_per_object: Annotated[int | None, _opt("the started server's --draws-per-object (default: as fsnet "
+                                                 "serve)")] = None,
     json_path: Annotated[Path | None, typer.Option("--json", help="also write the figures to PATH as flat JSON")]
     = None,
 ) -> None:
@@ -91,6 +93,7 @@ def bench_serve(
     if url is None:
         command = [sys.executable, "-m", "fsnet.services", "serve", "--no-watch"]
         command += ["--checkpoint", str(checkpoint)] if checkpoint is not None else []
+        command += ["--draws-per-object", str(draws_per_object)] if draws_per_object is not None else []
     try:
         f = run_serve_bench(server_command=command, url=url, requests=requests, clients=clients)
     except RuntimeError as e:

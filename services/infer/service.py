@@ -3,6 +3,7 @@ one inference worker, and the HTTP-independent ways in and out (shared/inference
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 from pathlib import Path
@@ -37,10 +38,10 @@ class InferenceService:
     """Build with settings (and, in tests, another model factory); :meth:`start` opens
     everything, :meth:`close` closes it in reverse order."""
 
-    def __init__(self, settings: InferSettings, factory: ModelFactory = fsnet_factory, crop: CropFn = training_crop):
+    def __init__(self, settings: InferSettings, factory: ModelFactory | None = None, crop: CropFn = training_crop):
         self.settings = settings
         self.metrics = InferenceMetrics()
-        self._factory = factory
+        self._factory = factory or functools.partial(fsnet_factory, draws_per_object=settings.draws_per_object)
         self._crop = crop
         self._parts: list = []
 

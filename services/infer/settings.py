@@ -30,6 +30,10 @@ class InferSettings(ZenohSettings, DefaultModelSettings):
     max_objects: int = Field(default=64, ge=1, le=MAX_OBJECTS, description=(
         "most objects per request, query or streamed frame (422 above; a frame above is refused and counted)"))
     max_batch: int = Field(default=32, ge=1, le=1024, description="most objects per network batch")
+    draws_per_object: int = Field(default=2, ge=1, le=64, description=(
+        "test-time averaging: each pose is the mean over this many seeded pooling and point draws, run in one "
+        "batch (a network batch holds max_batch x this many rows); 1: no averaging. The default is the largest "
+        "K within the latency targets (docs/model.md, test-time averaging)"))
     max_wait_ms: float = Field(default=2.0, ge=0, le=1000, description="longest a batch waits to fill up")
     max_queue: int = Field(default=64, ge=1, le=100_000, description="requests waiting before 503")
     max_queued_objects: int = Field(default=512, ge=1, le=1_000_000, description=(

@@ -10,6 +10,7 @@ by (seed, frame index), so a run gives the same numbers every time.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -55,11 +56,12 @@ def estimate_frames(estimator: Estimator, frames: Iterator[Frame], boxes: BoxSou
 
 
 def evaluate_checkpoint(checkpoint: str | Path, data: Path, out_dir: Path, boxes: BoxSource = "gt", seed: int = 0,
-                        max_frames: int | None = None, n_overlays: int = 8, progress: bool = True
-                        ) -> tuple[dict, list[Path]]:
-    """Evaluate a checkpoint on every frame of a BOP dataset; writes the report into ``out_dir``."""
+                        max_frames: int | None = None, n_overlays: int = 8, progress: bool = True,
+                        draws_per_object: int = 1) -> tuple[dict, list[Path]]:
+    """Evaluate a checkpoint on every frame of a BOP dataset, poses averaged over ``draws_per_object`` draws as
+    ``fsnet serve`` averages them; writes the report into ``out_dir``."""
     path = resolve_model(checkpoint)
-    model = load_checkpoint_model(path, fsnet_factory)
+    model = load_checkpoint_model(path, functools.partial(fsnet_factory, draws_per_object=draws_per_object))
     metrics = InferenceMetrics()
     registry = ModelRegistry(metrics)
     registry.request_load(str(path), lambda: model)
@@ -70,14 +72,16 @@ def evaluate_checkpoint(checkpoint: str | Path, data: Path, out_dir: Path, boxes
         estimator = Estimator(registry, batcher, training_crop, metrics, deadline_s=600.0, seed=seed)
         frames = list(read_bop_frames(data))[:max_frames]
         title = f"{model.info.version} on {data} ({boxes} boxes)"
+        stride = max(1, len(frames) // max(1, n_overlays))
         summary, files = evaluate_frames(estimate_frames(estimator, iter(frames), boxes, seed), out_dir,
-                                         n_overlays=n_overlays, overlay_stride=max(1, len(frames) // n_overlays),
-                                         total=len(frames), progress=progress, title=title)
+                                         n_overlays=n_overlays, overlay_stride=stride, total=len(frames),
+                                         progress=progress, title=title)
     finally:
         batcher.close()
         registry.close()
     provenance = {"checkpoint": str(path), "model_version": model.info.version, "sha256": model.info.sha256,
-                  "data": str(data), "frames": len(frames), "boxes": boxes, "seed": seed}
+                  "data": str(data), "frames": len(frames), "boxes": boxes, "seed": seed,
+                  "draws_per_object": draws_per_object}
     run_json = Path(out_dir) / "run.json"
     run_json.write_text(json.dumps(provenance, indent=2) + "\n")
     return summary, [*files, run_json]

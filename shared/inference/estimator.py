@@ -61,6 +61,13 @@ class Prepared:
     preprocess_ms: float = 0.0
 
 
+def object_rng(seed: int, bbox_xyxy: tuple[float, float, float, float], category: str) -> np.random.Generator:
+    """The generator that samples one object's points: seeded from the service's seed and the object itself
+    (its box and category), so an object gets the same points alone or among others, in any order."""
+    box_bits = np.asarray(bbox_xyxy, dtype="<f8").view("<u8").tolist()
+    return np.random.default_rng([seed, *box_bits, *category.encode()])
+
+
 def _box_problem(bbox: tuple[float, float, float, float], height: int, width: int) -> str | None:
     x1, y1, x2, y2 = bbox
     if x2 <= x1 or y2 <= y1:
@@ -90,8 +97,6 @@ class Estimator:
         n, info = model.info.n_points, model.info
         K = frame.intrinsics.matrix()
         height, width = frame.depth_m.shape
-        # A fresh generator per request: the same request always samples the same points.
-        rng = np.random.default_rng(self._seed)
         points, category, rows, errors = [], [], [], {}
         for i, obj in enumerate(frame.objects):
             problem = obj.error or _box_problem(obj.bbox_xyxy, height, width)
@@ -99,7 +104,8 @@ class Estimator:
                 problem = f"model {info.version} was not trained on category {obj.category!r}"
             if problem is None:
                 try:
-                    result = self._crop(frame.depth_m, K, obj.bbox_xyxy, obj.category, info, rng)
+                    result = self._crop(frame.depth_m, K, obj.bbox_xyxy, obj.category, info,
+                                        object_rng(self._seed, obj.bbox_xyxy, obj.category))
                 except ValueError as e:  # the crop refusing its input is this object's problem, not the frame's
                     result = f"cannot crop this box: {e}"
                 if isinstance(result, str):

@@ -16,6 +16,7 @@ CONVENTIONS
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -85,17 +86,19 @@ ModelFactory = Callable[[dict[str, Any], dict[str, torch.Tensor], ModelIdentity]
 
 
 class TorchPoseModel:
-    """A :class:`PoseModel` around any module called as ``module(points, category)`` whose output has
-    ``rotation``, ``translation_m`` and ``size_m`` tensors (the FS-Net interface)."""
+    """A :class:`PoseModel` around a torch module in eval mode. ``estimate(points, category)`` (default: the
+    module itself) returns anything with ``rotation``, ``translation_m`` and ``size_m`` tensors (the FS-Net
+    interface)."""
 
-    def __init__(self, module: torch.nn.Module, info: ModelInfo):
+    def __init__(self, module: torch.nn.Module, info: ModelInfo, estimate: Callable[..., Any] | None = None):
         self.module = module.eval()
         self.info = info
+        self._estimate = estimate or self.module
 
     def predict(self, points_cam_m: np.ndarray, category: np.ndarray) -> Prediction:
         with torch.inference_mode():
-            out = self.module(torch.from_numpy(np.ascontiguousarray(points_cam_m, dtype=np.float32)),
-                              torch.from_numpy(np.ascontiguousarray(category, dtype=np.int64)))
+            out = self._estimate(torch.from_numpy(np.ascontiguousarray(points_cam_m, dtype=np.float32)),
+                                 torch.from_numpy(np.ascontiguousarray(category, dtype=np.int64)))
         return Prediction(rotation=out.rotation.double().numpy(), translation_m=out.translation_m.double().numpy(),
                           size_m=out.size_m.double().numpy())
 
@@ -109,12 +112,14 @@ def check_prediction(prediction: Prediction, batch: int) -> None:
             raise ValueError(f"model returned {name} of shape {got}, expected {shape}")
 
 
-def fsnet_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], identity: ModelIdentity) -> PoseModel:
-    """The project's FS-Net from its checkpoint JSON and weights (shared/model checks format, preset, shapes)."""
+def fsnet_factory(model_json: dict[str, Any], weights: dict[str, torch.Tensor], identity: ModelIdentity,
+                  draws_per_object: int = 1) -> PoseModel:
+    """The project's FS-Net from its checkpoint JSON and weights (shared/model checks format, preset, shapes),
+    each pose averaged over ``draws_per_object`` draws (:meth:`FSNet.estimate`)."""
     from fsnet.shared.model import build_model  # the network code loads with the first model, not with this module
 
     module = build_model(model_json, weights, source=identity.origin)
     config = module.config
     info = ModelInfo(identity.version, identity.sha256, identity.origin, config.n_points, config.preset,
                      config.rotation.name, tuple(config.categories), identity.crop, identity.config_sha256)
-    return TorchPoseModel(module, info)
+    return TorchPoseModel(module, info, functools.partial(module.estimate, draws_per_object=draws_per_object))

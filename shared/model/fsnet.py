@@ -17,7 +17,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from fsnet.shared.model.averaging import AveragedPose, average_draws
 from fsnet.shared.model.config import FSNetConfig
+from fsnet.shared.model.draws import Draws, averaging_draws, random_draws
 from fsnet.shared.model.encoder import GCN3DEncoder, PointNetEncoder
 from fsnet.shared.model.gcn3d import Impl, build_hierarchy
 from fsnet.shared.model.gcn_ops import Backend, default_backend, gather_points
@@ -77,7 +79,7 @@ class FSNet(nn.Module):
         return default_backend(device)
 
     def forward(self, points: torch.Tensor, category: torch.Tensor, object_mask: torch.Tensor | None = None,
-                generator: torch.Generator | None = None) -> FSNetOutput:
+                draws: Draws | None = None) -> FSNetOutput:
         """Predict pose, size, segmentation and reconstruction.
 
         Args:
@@ -85,8 +87,9 @@ class FSNet(nn.Module):
             category: (B,) int64 category indices.
             object_mask: optional (B, N) bool/int: the points the pose heads use (training passes the
                 ground-truth ``seg``); ``None`` uses the segmentation head's own prediction.
-            generator: draws pooling subsets and the head points; ``None`` uses the global RNG in
-                training and a generator seeded with ``config.eval_seed`` in eval mode (repeatable).
+            draws: the pooling subsets and the head points' order (shared/model/draws.py); ``None`` draws
+                them afresh in training and, in eval mode, gives every object the draws of
+                ``config.eval_seed``: an object's output then depends on nothing else in its batch.
         """
         cfg = self.config
         B, N, _ = points.shape
@@ -95,8 +98,9 @@ class FSNet(nn.Module):
                              f"by {cfg.encoder.pool_rate}); the preset samples {cfg.n_points}")
         if category.shape != (B,):
             raise ValueError(f"category must be (B,) = ({B},), got {tuple(category.shape)}")
-        if generator is None and not self.training:
-            generator = torch.Generator(device=points.device).manual_seed(cfg.eval_seed)
+        if draws is None:
+            draws = (random_draws(B, N, cfg.encoder.pool_rate, points.device) if self.training else
+                     averaging_draws(B, 1, cfg.eval_seed, N, cfg.encoder.pool_rate, points.device))
         unit = cfg.loss.length_unit_m
         origin = points.mean(dim=1, keepdim=True)
         x = points - origin
@@ -105,13 +109,14 @@ class FSNet(nn.Module):
         if cfg.encoder.kind == "pointnet":
             features = self.encoder(x, onehot)
         else:
-            hierarchy = build_hierarchy(x, cfg.encoder.neighbours, cfg.encoder.pool_rate, backend, generator)
+            hierarchy = build_hierarchy(x, cfg.encoder.neighbours, cfg.encoder.pool_rate, backend, draws.pool)
             features = self.encoder(hierarchy, onehot, self.impl)
 
         seg_logits = self.segmentation_head(features, self.impl)
         mask = seg_logits.argmax(dim=-1) == 1 if object_mask is None else object_mask.bool()
         score = seg_logits[..., 1] - seg_logits[..., 0]
-        selection = select_object_points(x, mask, score, cfg.head_points, cfg.min_segmented_points, generator)
+        selection = select_object_points(x, mask, score, cfg.head_points, cfg.min_segmented_points,
+                                         draws.select)
         index = selection.index
 
         object_global = features.map_at(len(features.maps) - 1, index).max(dim=1).values
@@ -133,6 +138,19 @@ class FSNet(nn.Module):
             size_m=(self.mean_size_m.to(points.dtype)[category] + s_res * unit).clamp_min(1e-3),
             green_vector=None if vectors is None else vectors[0], red_vector=None if vectors is None else vectors[1],
         )
+
+    def estimate(self, points: torch.Tensor, category: torch.Tensor, draws_per_object: int = 1) -> AveragedPose:
+        """Eval-mode poses of B objects, each the mean of its poses under ``draws_per_object`` seeded draws
+        (seeds ``eval_seed`` onwards, so K = 1 is the plain forward), run as one batch of B * K
+        (shared/model/averaging.py). Shapes as :meth:`forward`'s; returns (B, 3, 3), (B, 3), (B, 3)."""
+        k = draws_per_object
+        if k == 1:
+            out = self(points, category)
+            return AveragedPose(out.rotation, out.translation_m, out.size_m)
+        B, N, _ = points.shape
+        draws = averaging_draws(B, k, self.config.eval_seed, N, self.config.encoder.pool_rate, points.device)
+        out = self(points.repeat_interleave(k, dim=0), category.repeat_interleave(k, dim=0), draws=draws)
+        return average_draws(out.rotation, out.translation_m, out.size_m, k)
 
     def loss(self, out: FSNetOutput, batch: dict[str, torch.Tensor]) -> LossTerms:
         """Named loss terms and their weighted ``total`` (see :func:`fsnet.shared.model.losses.fsnet_loss`)."""

@@ -4,8 +4,8 @@ CONVENTIONS
 - Points ``(B, N, 3)`` float, any metric frame (the model passes camera-frame points minus their
   mean). Features ``(B, N, C)``, one row per point.
 - A :class:`PointHierarchy` holds three resolutions: ``N``, ``N // rate`` and ``N // rate**2``
-  points. Each coarser level is a random subset of the level above (one independent subset per
-  sample, drawn from ``generator``), and every original point knows its nearest point of each
+  points. Each coarser level is a random subset of the level above (one subset per sample, given by
+  the pooling draws of shared/model/draws.py), and every original point knows its nearest point of each
   coarser level (``up``) so coarse features can be copied back to full resolution.
 - Every layer takes ``impl``: ``fast`` (fused kernels, pool only the kept points) or ``reference``
   (the public gcn3d.py formulation, every neighbour tensor materialised). Both compute the same
@@ -17,6 +17,7 @@ CONVENTIONS
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -69,7 +70,7 @@ def level_neighbours(num_points: int, k: int, level: int) -> int:
 
 
 def build_hierarchy(points: torch.Tensor, neighbours: int, pool_rate: int, backend: Backend,
-                    generator: torch.Generator | None = None) -> PointHierarchy:
+                    pool_draws: Sequence[torch.Tensor]) -> PointHierarchy:
     """Neighbour graphs of three resolutions, random pooling subsets and the upsampling maps.
 
     Args:
@@ -77,9 +78,9 @@ def build_hierarchy(points: torch.Tensor, neighbours: int, pool_rate: int, backe
         neighbours: k at full resolution.
         pool_rate: each pooling keeps ``N_l // pool_rate`` points.
         backend: kernel backend for the neighbour search.
-        generator: draws the pooling subsets (``None``: the global RNG).
+        pool_draws: (B, N_l) per pooling: each keeps its points of smallest draw (``Draws.pool``,
+            shared/model/draws.py).
     """
-    B, N, _ = points.shape
     levels: list[GraphLevel] = []
     kept: list[torch.Tensor] = []
     up: list[torch.Tensor | None] = [None]
@@ -92,8 +93,7 @@ def build_hierarchy(points: torch.Tensor, neighbours: int, pool_rate: int, backe
         if level == 2:
             break
         keep = n // pool_rate
-        noise = torch.rand(B, n, generator=generator, device=points.device)
-        index = noise.argsort(dim=1)[:, :keep]
+        index = pool_draws[level].argsort(dim=1)[:, :keep]
         kept.append(index)
         current = gather_points(current, index)
         up.append(knn_indices(points, current, 1, exclude_self=False, backend=backend)[..., 0])

@@ -26,7 +26,7 @@ class ObjectSelection:
 
 
 def select_object_points(points: torch.Tensor, object_mask: torch.Tensor, object_score: torch.Tensor,
-                         num: int, min_points: int, generator: torch.Generator | None = None) -> ObjectSelection:
+                         num: int, min_points: int, draws: torch.Tensor) -> ObjectSelection:
     """Pick ``num`` object points per sample.
 
     Args:
@@ -35,17 +35,16 @@ def select_object_points(points: torch.Tensor, object_mask: torch.Tensor, object
         object_score: (B, N) float, how object-like each point is (ranks the fallback set).
         num: M, points per sample returned.
         min_points: below this many marked points, fall back to the ``min_points`` best scored.
-        generator: draws the random order (``None``: the global RNG).
+        draws: (B, N) in [0, 1): marked points are taken in order of decreasing draw (``Draws.select``).
     """
-    B, N, _ = points.shape
+    N = points.shape[1]
     mask = object_mask.bool()
     count = mask.sum(dim=1)
     fallback = count < min_points
-    noise = torch.rand(B, N, generator=generator, device=points.device, dtype=points.dtype)
     # Marked points rank first (random order among them); unmarked ones follow by score, for the
     # fallback. Scores are squashed into (-1, 0) so they never outrank a marked point.
     score = -torch.sigmoid(-object_score.detach().to(points.dtype))
-    key = torch.where(mask, 1.0 + noise, score)
+    key = torch.where(mask, 1.0 + draws.to(points.dtype), score)
     order = key.argsort(dim=1, descending=True)
     size = torch.where(fallback, torch.full_like(count, min(min_points, N)), count)  # (B,) >= 1
     positions = torch.arange(num, device=points.device)[None, :] % size[:, None]

@@ -18,6 +18,7 @@ from fsnet.shared.geometry.boxes import box_corners_cam
 from fsnet.shared.geometry.rotations import is_rotation_matrix, quaternion_xyzw_to_matrix
 from fsnet.shared.inference import PROBLEM_JSON, load_checkpoint_model
 from fsnet.shared.inference.crop import training_crop
+from fsnet.shared.inference.estimator import object_rng
 from fsnet.shared.inference.images import decode_depth_png
 from fsnet.shared.messages import REAL275_INTRINSICS, PoseEstimate
 from fsnet.shared.train.checkpoint import CHECKPOINTS_DIR, LATEST, MODEL_WEIGHTS
@@ -50,9 +51,8 @@ def expected_poses(body: dict, checkpoint) -> list[dict]:
     model = load_checkpoint_model(checkpoint, tiny_factory)
     intr = REAL275_INTRINSICS
     depth = decode_depth_png(base64.b64decode(body["depth"]["png_base64"]), 0.001, intr.width, intr.height)
-    rng = np.random.default_rng(0)
-    crops = [training_crop(depth, intr.matrix(), tuple(d["bbox_xyxy"]), d["category"], model.info, rng)
-             for d in body["detections"]]
+    crops = [training_crop(depth, intr.matrix(), tuple(d["bbox_xyxy"]), d["category"], model.info,
+                           object_rng(0, tuple(d["bbox_xyxy"]), d["category"])) for d in body["detections"]]
     out = model.predict(np.stack(crops), np.array([CATEGORIES.index(d["category"]) for d in body["detections"]]))
     return [{"rotation": out.rotation[i], "translation_m": out.translation_m[i], "size_m": out.size_m[i]}
             for i in range(len(crops))]

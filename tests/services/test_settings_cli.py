@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import os
 import re
 from typing import Any
 
@@ -99,12 +98,6 @@ def test_the_settings_commands_are_found():
     assert {"render", "dataset", "train", "serve", "watch", "router"} <= COMMANDS.keys()
 
 
-@pytest.fixture
-def clean_env(monkeypatch):
-    for key in [k for k in os.environ if k.startswith("FSNET_")]:
-        monkeypatch.delenv(key)
-
-
 def _invoke(command: str, args: list[str], env: dict[str, str], monkeypatch) -> Any:
     captured: list[Any] = []
     monkeypatch.setattr(COMMANDS[command], "run", lambda settings, **_: captured.append(settings))
@@ -115,7 +108,7 @@ def _invoke(command: str, args: list[str], env: dict[str, str], monkeypatch) -> 
 
 
 @pytest.mark.parametrize(("command", "name"), cases(), ids=[f"{c}-{n}" for c, n in cases()])
-def test_each_setting_reaches_the_command_by_flag_and_by_variable(command, name, samples, clean_env, monkeypatch):
+def test_each_setting_reaches_the_command_by_flag_and_by_variable(command, name, samples, clean_fsnet_env, monkeypatch):
     sc = COMMANDS[command]
     info = sc.flag_fields()[name]
     sample = samples.get(f"{command}.{name}") or samples.get(name) or generic_sample(info)
@@ -136,12 +129,12 @@ def test_each_setting_reaches_the_command_by_flag_and_by_variable(command, name,
     assert expected != field_default(info)  # the sample proves something
 
 
-def test_a_flag_wins_over_its_variable(clean_env, monkeypatch):
+def test_a_flag_wins_over_its_variable(clean_fsnet_env, monkeypatch):
     settings = _invoke("serve", ["--port", "9001"], {"FSNET_PORT": "9002", "FSNET_MAX_BATCH": "7"}, monkeypatch)
     assert (settings.port, settings.max_batch) == (9001, 7)
 
 
-def test_a_bad_flag_and_a_bad_variable_give_the_same_error(clean_env):
+def test_a_bad_flag_and_a_bad_variable_give_the_same_error(clean_fsnet_env):
     by_flag = CliRunner().invoke(app, ["serve", "--port", "0"])
     by_variable = CliRunner().invoke(app, ["serve"], env={"FSNET_PORT": "0"})
     assert by_flag.exit_code == by_variable.exit_code == 2
@@ -149,7 +142,7 @@ def test_a_bad_flag_and_a_bad_variable_give_the_same_error(clean_env):
     assert by_flag.output.replace("'0'", "0") == by_variable.output.replace("'0'", "0")
 
 
-def test_a_required_setting_given_neither_way_is_named(clean_env):
+def test_a_required_setting_given_neither_way_is_named(clean_fsnet_env):
     result = CliRunner().invoke(app, ["dataset"])
     assert result.exit_code == 2 and "setting out (FSNET_OUT) is required" in result.output
 
@@ -182,7 +175,7 @@ def test_secrets_get_no_flag():
     assert "model_signing_key" in COMMANDS["train"].env_only_fields()
 
 
-def test_router_mode_is_fixed_and_its_listen_default_is_the_router_endpoint(clean_env, monkeypatch):
+def test_router_mode_is_fixed_and_its_listen_default_is_the_router_endpoint(clean_fsnet_env, monkeypatch):
     assert "zenoh_mode" not in COMMANDS["router"].flag_fields()
     settings = _invoke("router", [], {}, monkeypatch)
     assert settings.zenoh_mode == "router" and settings.zenoh_listen == ["tcp/127.0.0.1:7447"]

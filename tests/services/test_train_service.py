@@ -95,3 +95,15 @@ def test_two_cpu_ranks_with_torchrun(tiny_dataset, tmp_path):
     assert [r["step"] for r in MetricsLog(out).read()] == [3]  # rank 0 alone logs
     state = json.loads((latest_checkpoint(out) / "train_state.json").read_text())
     assert state["step"] == 3
+
+
+@pytest.mark.slow
+def test_eval_of_the_shipped_model_writes_a_report(tiny_dataset, tmp_path):
+    """`fsnet eval` end to end, without overlays, with test-time averaging (recorded in the report)."""
+    out = tmp_path / "eval"
+    result = run([*FSNET, "eval", "--checkpoint", "default", "--data", str(tiny_dataset), "--out", str(out),
+                  "--overlays", "0", "--draws-per-object", "2"])
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "IoU50" in (out / "metrics.md").read_text() and not (out / "overlays").exists()
+    assert json.loads((out / "run.json").read_text())["draws_per_object"] == 2
+    assert json.loads((out / "metrics.json").read_text())["n_objects"] > 0

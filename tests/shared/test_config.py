@@ -119,3 +119,9 @@ def test_a_renamed_field_still_reads_files_with_its_former_name(tmp_path):
     path.write_text(json.dumps({"steps": 0}))
     with pytest.raises(ValueError, match=f"{path}: TrainConfig.steps must be >= 1, got 0"):
         TrainConfig.load(path)
+
+
+def test_a_field_under_both_its_former_and_its_current_name_is_refused():
+    both = {**SampleConfig().to_dict(), "min_object_points": 3}
+    with pytest.raises(ValueError, match="former and its current name: min_object_points/min_labelled_object_points"):
+        SampleConfig.from_dict(both)

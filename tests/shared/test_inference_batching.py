@@ -24,6 +24,7 @@ from fsnet.shared.inference import (
 )
 from fsnet.shared.inference.batcher import fit_points
 from fsnet.shared.inference.crop import training_crop
+from fsnet.shared.inference.estimator import object_rng
 from fsnet.shared.inference.inputs import DecodedFrame, ObjectQuery
 from fsnet.shared.messages import REAL275_INTRINSICS
 from fsnet.tools.bench.serve import synthetic_scene
@@ -250,10 +251,10 @@ def test_estimator_answers_every_detection_in_order(model):
         assert [o.error for o in estimate.objects] == [
             None, None, None, "box lies outside the image", "empty box (needs x2 > x1 and y2 > y1)",
             "too few valid depth points in the box and 3D window"]
-        # The poses are the model's answer for the training crop's points, sampled as documented.
-        rng = np.random.default_rng(0)
-        crops = [training_crop(frame.depth_m, REAL275_INTRINSICS.matrix(), o.bbox_xyxy, o.category, model.info, rng)
-                 for o in frame.objects[:3]]
+        # The poses are the model's answer for the training crop's points, each object sampled with its own
+        # generator (seeded from the estimator's seed, its box and its category).
+        crops = [training_crop(frame.depth_m, REAL275_INTRINSICS.matrix(), o.bbox_xyxy, o.category, model.info,
+                               object_rng(0, o.bbox_xyxy, o.category)) for o in frame.objects[:3]]
         expected = model.predict(np.stack(crops), np.array([CATEGORIES.index(o.category) for o in frame.objects[:3]]))
         got = np.array([o.translation_m for o in estimate.objects[:3]])
         np.testing.assert_allclose(got, expected.translation_m, atol=1e-6)

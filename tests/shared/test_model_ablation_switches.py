@@ -88,9 +88,8 @@ def test_3dgc_ignores_a_uniform_scale_of_the_crop_and_pointnet_does_not():
         model = config.setup().eval()
         feats = []
         for scale in (1.0, 1.7):
-            with torch.no_grad():
-                g = torch.Generator().manual_seed(0)
-                out = model(centred * scale + torch.tensor([0.0, 0.0, 0.8]), torch.tensor([0, 1, 2]), generator=g)
+            with torch.no_grad():  # eval mode: both scales get the same (seeded) pooling draws
+                out = model(centred * scale + torch.tensor([0.0, 0.0, 0.8]), torch.tensor([0, 1, 2]))
             feats.append(out.rotation_raw)
         results[name] = (feats[0] - feats[1]).abs().max().item()
     assert results["3dgc"] < 1e-3 and results["pointnet"] > 1e-2, results

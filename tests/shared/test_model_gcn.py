@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from fsnet.shared.geometry.rotations import random_rotations
+from fsnet.shared.model.draws import random_draws
 from fsnet.shared.model.gcn3d import build_hierarchy, pool_features
 from fsnet.shared.model.gcn_ops import (
     gcn_aggregate,
@@ -103,10 +104,14 @@ def test_aggregation_reads_a_strided_linear_output_in_place():
         assert_close(gcn_aggregate(dirs, nbr, support, view, C, backend).detach(), ref.detach(), atol=1e-12)
 
 
+def _pool_draws(batch: int, n_points: int, seed: int) -> tuple[torch.Tensor, ...]:
+    return random_draws(batch, n_points, 4, "cpu", torch.Generator().manual_seed(seed)).pool
+
+
 def test_pooling_fast_matches_reference():
     g = torch.Generator().manual_seed(2)
     points = torch.randn(2, 64, 3, generator=g, dtype=torch.float64)
-    h = build_hierarchy(points, 10, 4, "torch", torch.Generator().manual_seed(3))
+    h = build_hierarchy(points, 10, 4, "torch", _pool_draws(2, 64, 3))
     feats = torch.randn(2, 64, 8, generator=g, dtype=torch.float64)
     fast = pool_features(feats, h.levels[0], h.kept[0], 4, "fast")
     ref = pool_features(feats, h.levels[0], h.kept[0], 4, "reference")
@@ -119,7 +124,7 @@ def test_pooling_fast_matches_reference():
 
 def test_hierarchy_levels_subsets_and_upsampling():
     points = torch.randn(2, 128, 3, dtype=torch.float64)
-    h = build_hierarchy(points, 10, 4, "torch", torch.Generator().manual_seed(0))
+    h = build_hierarchy(points, 10, 4, "torch", _pool_draws(2, 128, 0))
     assert [lv.points.shape[1] for lv in h.levels] == [128, 32, 8]
     assert [lv.nbr.shape[2] for lv in h.levels] == [10, 4, 1]  # k = min(10, N / 8) after pooling
     for b in range(2):
@@ -145,7 +150,7 @@ def encoder_setup():
 
 def _features(model, points, category, seed=11):
     x = points - points.mean(dim=1, keepdim=True)
-    h = build_hierarchy(x, 10, 4, model.kernel_backend(points.device), torch.Generator().manual_seed(seed))
+    h = build_hierarchy(x, 10, 4, model.kernel_backend(points.device), _pool_draws(len(x), x.shape[1], seed))
     onehot = F.one_hot(category, 6).double()
     return model.encoder(h, onehot, "fast").maps
 

@@ -10,6 +10,7 @@ import torch
 
 from fsnet.shared.geometry.rotations import is_rotation_matrix, rotation_error_deg
 from fsnet.shared.model import FSNet, FSNetConfig, HeadsConfig, RotationConfig, preset_config
+from fsnet.shared.model.draws import random_draws
 from fsnet.shared.model.losses import chamfer_distance
 from fsnet.shared.model.selection import select_object_points
 from fsnet.shared.model.synthetic import synthetic_batch
@@ -84,7 +85,8 @@ def test_fast_network_matches_reference_outputs_and_gradients(rotation, backend,
     outs, grads = [], []
     for model in (fast, ref):
         model.train()
-        out = model(b["points"], b["category"], object_mask=b["seg"], generator=torch.Generator().manual_seed(5))
+        out = model(b["points"], b["category"], object_mask=b["seg"],
+                    draws=random_draws(4, 128, 4, "cpu", torch.Generator().manual_seed(5)))
         loss = model.loss(out, b)["total"]
         model.zero_grad()
         loss.backward()
@@ -106,7 +108,7 @@ def test_selection_prefers_marked_points_and_falls_back():
     mask[0, :30] = True  # plenty
     mask[1, :5] = True  # fewer than head points: cycled, no repeats before all are used
     score = torch.randn(3, 50, generator=g)  # sample 2: nothing marked
-    sel = select_object_points(points, mask, score, num=20, min_points=4, generator=g)
+    sel = select_object_points(points, mask, score, num=20, min_points=4, draws=torch.rand(3, 50, generator=g))
     assert sel.index.shape == (3, 20)
     assert mask[0, sel.index[0]].all() and len(set(sel.index[0].tolist())) == 20
     assert set(sel.index[1].tolist()) == set(range(5)) and mask[1, sel.index[1]].all()
@@ -235,7 +237,7 @@ def test_cuda_fast_matches_reference_and_trains():
     outs = []
     for model in (fast, ref):
         out = model(b["points"], b["category"], object_mask=b["seg"],
-                    generator=torch.Generator(device=device).manual_seed(5))
+                    draws=random_draws(4, 128, 4, device, torch.Generator(device=device).manual_seed(5)))
         model.loss(out, b)["total"].backward()
         outs.append(out)
     assert_close(outs[0].rotation_raw.detach().cpu(), outs[1].rotation_raw.detach().cpu(), atol=1e-9)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -57,6 +58,13 @@ class UpSettings(FsnetSettings):
                               description="render width, intrinsics scaled (default: the renderers')")
     height: int | None = Field(default=None, ge=16, le=4096, description="render height (default: the renderers')")
     seed: int = Field(default=0, ge=0, lt=2 ** 32, description="master seed of the render workers and the trainer")
+    gate_scenes: int = Field(default=6, ge=0, le=1000, description=(
+        "scenes (2 views each) of the fixed validation set rendered at start for gated promotion: a checkpoint is "
+        "announced only when it scores at least as well as the served model (docs/training.md); 0: no gate"))
+
+    @property
+    def gate_dir(self) -> Path:
+        return self.run_dir / "gate-data"
 
     @field_validator("zenoh_listen")
     @classmethod
@@ -100,11 +108,24 @@ def child_commands(plan: UpSettings, target_steps: int) -> dict[str, list[str]]:
     if plan.batch_size:
         train += ["--batch-size", str(plan.batch_size)]
     if not plan.from_scratch and (DEFAULT_MODEL_DIR / "model.safetensors").is_file():
+        # The server starts on the default model: the trainer fine-tunes it, and its gate holds every candidate
+        # to the default's score. From scratch, the bar is the run's own last promoted checkpoint.
         train += ["--init-from", str(DEFAULT_MODEL_DIR)]
+    if plan.gate_scenes:
+        train += ["--gate-data", str(plan.gate_dir)]
     commands["train"] = train
     commands["serve"] = [*fsnet, "serve", "--host", plan.host, "--port", str(plan.port), "--subscribe", FRAMES_ALL,
                          "--torch-threads", "1", *plan.zenoh_client()]
     return commands
+
+
+def gate_data_command(plan: UpSettings) -> list[str]:
+    """Renders the gate's validation set: test-split instances, a seed of its own (resumable, so a rerun of
+    ``fsnet up`` reuses it)."""
+    resolution = [*(["--width", str(plan.width)] if plan.width else []),
+                  *(["--height", str(plan.height)] if plan.height else [])]
+    return [*plan.fsnet(), "dataset", "--out", str(plan.gate_dir), "--split", "test", "--scenes",
+            str(plan.gate_scenes), "--frames-per-scene", "2", "--seed", str(plan.seed + 7919), *resolution]
 
 
 def wait_for_port(endpoint: str, timeout_s: float) -> bool:
@@ -126,7 +147,7 @@ def run_up(plan: UpSettings, echo=print) -> int:
     commands = child_commands(plan, target)
     logs = plan.run_dir / "logs"
     deadline = time.monotonic() + 60 * plan.minutes if plan.minutes is not None else None
-    status = PipelineStatus(metrics_csv=plan.run_dir / "metrics.csv")
+    status = PipelineStatus(run_dir=plan.run_dir)
     echo(f"fsnet up: zenoh router {plan.zenoh_listen}, {plan.workers} render worker(s), trainer, inference")
     echo(f"  OpenAPI page   http://{plan.host}:{plan.port}/docs")
     echo(f"  pose stream    fsnet watch --zenoh-mode client --zenoh-connect {plan.zenoh_listen}")
@@ -136,6 +157,8 @@ def run_up(plan: UpSettings, echo=print) -> int:
     signing, verify = generate_keypair()
     keys = {"train": {"FSNET_MODEL_SIGNING_KEY": signing.to_base64()},
             "serve": {"FSNET_MODEL_VERIFY_KEY": verify.to_base64()}}
+    if plan.gate_scenes and not render_gate_data(plan, logs, echo):
+        return 2
     with Supervisor(log_dir=logs) as sup:
         sup.start("router", commands["router"])
         if not wait_for_port(plan.zenoh_listen, 20):
@@ -175,6 +198,16 @@ def run_up(plan: UpSettings, echo=print) -> int:
     latest = newest_checkpoint(plan.run_dir)
     echo(f"fsnet up: last checkpoint {latest if latest else '-'}")
     return code
+
+
+def render_gate_data(plan: UpSettings, logs: Path, echo) -> bool:
+    echo(f"fsnet up: rendering the promotion gate's validation set ({plan.gate_scenes} scenes) in {plan.gate_dir}")
+    logs.mkdir(parents=True, exist_ok=True)
+    with open(logs / "gate-data.log", "w") as log_file:
+        code = subprocess.run(gate_data_command(plan), stdout=log_file, stderr=subprocess.STDOUT).returncode
+    if code != 0:
+        echo(f"error: rendering the gate's validation set failed ({code}); see {logs / 'gate-data.log'}")
+    return code == 0
 
 
 def _restart_failed(sup: Supervisor, commands: dict[str, list[str]], keys: dict[str, dict[str, str]],

@@ -36,6 +36,9 @@ class SceneSettings(FsnetSettings):
     min_objects: int = Field(default=1, ge=1, le=64, description="fewest objects per scene")
     max_objects: int = Field(default=5, ge=1, le=64, description="most objects per scene")
     max_distractors: int = Field(default=2, ge=0, le=16, description="most clutter shapes per scene")
+    stable_pose_probability: float = Field(default=0.0, ge=0.0, le=1.0, description=(
+        "chance that an object rests in one of its stable poses (on its side, back, upside down...: trimesh's "
+        "compute_stable_poses, by their probabilities) instead of standing upright (docs/rendering.md)"))
     min_distance_m: float = Field(default=0.4, gt=0.1, le=20.0, description="nearest camera distance, m")
     max_distance_m: float = Field(default=1.2, gt=0.1, le=20.0, description="farthest camera distance, m")
     width: int = Field(default=REAL275_INTRINSICS.width, ge=16, le=4096, description="image width, pixels")
@@ -90,7 +93,8 @@ class SceneSettings(FsnetSettings):
 
         return SceneConfig(objects=(self.min_objects, self.max_objects),
                            distractors=(0, self.max_distractors),
-                           camera_distance_m=(self.min_distance_m, self.max_distance_m))
+                           camera_distance_m=(self.min_distance_m, self.max_distance_m),
+                           stable_pose_probability=self.stable_pose_probability)
 
     def noise_config(self) -> DepthNoiseConfig | None:
         from fsnet.shared.render import DepthNoiseConfig

@@ -3,26 +3,29 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import replace
+from pathlib import Path
 
-import numpy as np
 import torch
 
 from fsnet.services.train.announce import ModelAnnouncer
 from fsnet.services.train.settings import TrainSettings
 from fsnet.shared.bop.reader import read_bop_frames
-from fsnet.shared.data.box_jitter import BoxJitterConfig
 from fsnet.shared.data.replay import ReplayBuffer
-from fsnet.shared.data.samples import SampleConfig, samples_from_frame
+from fsnet.shared.inference.checkpoints import resolve_checkpoint
 from fsnet.shared.messages.frame import Frame, decode_frame
 from fsnet.shared.model.config import FSNetConfig
 from fsnet.shared.model.presets import preset_config
 from fsnet.shared.pipeline.signals import stop_event_on_signals
+from fsnet.shared.train.checkpoint import SavedCheckpoint
 from fsnet.shared.train.config import TrainConfig
 from fsnet.shared.train.distributed import init_distributed, shutdown_distributed
 from fsnet.shared.train.loop import Trainer, TrainResult, check_new_run
-from fsnet.shared.train.presets import preset_train_defaults
+from fsnet.shared.train.presets import finetune_optim, preset_train_defaults
+from fsnet.shared.train.promotion import PromotionGate
+from fsnet.shared.train.promotion_log import resumed_served_score
 from fsnet.shared.train.sources import BatchSource, without_rgb
 from fsnet.shared.train.validation import Validator
 from fsnet.shared.transport.session import open_session
@@ -39,8 +42,8 @@ def build_configs(settings: TrainSettings) -> tuple[TrainConfig, FSNetConfig]:
     """The model config of the preset and the train config from the settings on top of the preset's defaults."""
     model_config = preset_config(settings.preset)
     defaults = preset_train_defaults(settings.preset)
-    optim = replace(defaults.optim, lr=settings.lr or defaults.optim.lr,
-                    lr_decay_every=settings.lr_decay_every or defaults.optim.lr_decay_every)
+    base = finetune_optim(defaults.optim) if settings.init_from else defaults.optim
+    optim = replace(base, lr=settings.lr or base.lr, lr_decay_every=settings.lr_decay_every or base.lr_decay_every)
     sample = replace(defaults.sample, crop=replace(defaults.sample.crop, n_points=model_config.n_points))
     config = replace(defaults, steps=settings.steps, batch_size=settings.batch_size or defaults.batch_size,
                      seed=settings.seed, device=settings.device, bf16=settings.bf16,
@@ -85,10 +88,12 @@ def run_training(settings: TrainSettings) -> TrainResult:
                                            model_config.rotation.name, list(model_config.categories),
                                            settings.signing_key, settings.announce_grace_s)
                 stack.callback(announcer.close)
-            validator = _validator(settings, config) if settings.val_data and settings.val_every else None
+            validator = (_validation_set(settings.val_data, config, config.val_objects)
+                         if settings.val_data and settings.val_every else None)
+            gate = _promotion_gate(settings, config) if settings.gate_data and dist.is_main else None
             trainer = Trainer(config, model_config, source, settings.out, dist, resume=settings.resume,
                               init_from=settings.init_from, validator=validator,
-                              on_checkpoint=announcer.announce if announcer else None)
+                              on_checkpoint=checkpoint_hook(gate, announcer))
             result = trainer.run(stop)
             log.info("stopped at step %d (%.1f samples/s), last checkpoint %s", result.step, result.samples_per_s,
                      result.last_checkpoint.path if result.last_checkpoint else None)
@@ -97,16 +102,32 @@ def run_training(settings: TrainSettings) -> TrainResult:
         shutdown_distributed()
 
 
-def _validator(settings: TrainSettings, config: TrainConfig) -> Validator:
-    rng = np.random.default_rng(12345)  # the same validation objects in every run
-    # Validation crops the ground-truth box, without jitter: what inference with perfect detections sees.
-    no_jitter = BoxJitterConfig(shift_fraction=0.0, scale_range=(1.0, 1.0))
-    val_sample = SampleConfig(crop=config.sample.crop, jitter=no_jitter)
-    samples = []
-    for frame in read_bop_frames(settings.val_data):
-        samples.extend(samples_from_frame(frame, val_sample, rng))
-        if len(samples) >= config.val_objects:
-            break
-    if not samples:
-        raise TrainingInputError(f"no usable validation object in {settings.val_data}")
-    return Validator(samples[:config.val_objects])
+def _validation_set(folder: Path, config: TrainConfig, n_objects: int) -> Validator:
+    try:
+        return Validator.from_folder(folder, config.sample.crop, n_objects)
+    except ValueError as e:
+        raise TrainingInputError(str(e)) from None
+
+
+def _promotion_gate(settings: TrainSettings, config: TrainConfig) -> PromotionGate:
+    """The gate, its bar the last promoted checkpoint of a resumed run, else the baseline's score."""
+    gate = PromotionGate(_validation_set(settings.gate_data, config, settings.gate_objects), settings.out)
+    gate.served_score = resumed_served_score(settings.out) if settings.resume else None
+    baseline = settings.gate_baseline or settings.init_from
+    if gate.served_score is None and baseline is not None:
+        gate.served_score = gate.score(resolve_checkpoint(baseline))
+        log.info("promotion gate: the served model %s scores %.3f", baseline, gate.served_score)
+    return gate
+
+
+def checkpoint_hook(gate: PromotionGate | None, announcer: ModelAnnouncer | None
+                    ) -> Callable[[SavedCheckpoint], None] | None:
+    """After a checkpoint: announce it, unless the gate holds it back (a gate without zenoh only records)."""
+    if gate is None:
+        return announcer.announce if announcer else None
+
+    def on_checkpoint(saved: SavedCheckpoint) -> None:
+        if gate.consider(saved.path, saved.step).promoted and announcer is not None:
+            announcer.announce(saved)
+
+    return on_checkpoint

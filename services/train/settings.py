@@ -22,7 +22,8 @@ class TrainSettings(ZenohSettings):
     subscribe: str | None = Field(default=None, description="zenoh key of live frames, e.g. fsnet/frames/**")
     steps: int = Field(default=1000, ge=1, description="total training steps, a resumed run's earlier ones included")
     batch_size: int | None = Field(default=None, ge=1, description="objects per step (default: the preset's)")
-    lr: float | None = Field(default=None, gt=0, le=1.0, description="peak learning rate (default: the preset's)")
+    lr: float | None = Field(default=None, gt=0, le=1.0, description=(
+        "peak learning rate (default: the preset's; with --init-from, its fine-tuning rate, docs/training.md)"))
     lr_decay_every: int | None = Field(default=None, ge=1, description=(
         "steps between learning-rate drops (default: the preset's)"))
     device: str = Field(default="auto", description="auto, cpu, cuda or cuda:N")
@@ -30,6 +31,13 @@ class TrainSettings(ZenohSettings):
     seed: int = Field(default=0, ge=0, description="seed of weights, sampling and augmentation")
     resume: bool = Field(default=False, description="continue the run in --out from its last checkpoint")
     init_from: Path | None = Field(default=None, description="start from this checkpoint's weights")
+    gate_data: Path | None = Field(default=None, description=(
+        "BOP folder of validation frames for gated promotion: a checkpoint is announced only when it scores at "
+        "least as well as the served model on them (docs/training.md)"))
+    gate_baseline: Path | None = Field(default=None, description=(
+        "the model the servers serve when the run starts, the gate's first bar (default: --init-from; neither: "
+        "the first checkpoint is promoted)"))
+    gate_objects: int = Field(default=96, ge=1, le=100_000, description="validation objects the gate scores")
     checkpoint_every: int = Field(default=500, ge=1, description="steps between checkpoints")
     keep_last: int = Field(default=3, ge=1, description="checkpoints kept")
     val_every: int = Field(default=0, ge=0, description="steps between validations on --val-data, 0: never")
@@ -61,7 +69,7 @@ class TrainSettings(ZenohSettings):
                 raise ValueError(f"dataset folder {str(path)!r} does not exist")
         return value
 
-    @field_validator("val_data", "init_from")
+    @field_validator("val_data", "init_from", "gate_data", "gate_baseline")
     @classmethod
     def _paths_exist(cls, value: Path | None) -> Path | None:
         if value is not None and not value.exists():

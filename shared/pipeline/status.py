@@ -20,6 +20,8 @@ from fsnet.shared.geometry.rotations import rotation_error_deg
 from fsnet.shared.messages.frame import FrameMeta, ObjectAnnotation
 from fsnet.shared.messages.model import ModelAnnouncement
 from fsnet.shared.messages.pose import PoseEstimate
+from fsnet.shared.train.metrics import METRICS_CSV
+from fsnet.shared.train.promotion_log import PromotionDecision, read_decisions, served_score
 
 _KEEP_FRAMES = 256
 _WINDOW_S = 10.0
@@ -36,6 +38,8 @@ class StatusSnapshot:
     rot_err_deg: float | None  # median over the matched objects of the last window
     trans_err_cm: float | None
     matched_objects: int
+    served_score: float | None = None  # the promotion gate's bar (shared/train/promotion.py), lower is better
+    candidate: PromotionDecision | None = None  # the gate's latest decision
 
     def line(self) -> str:
         def fmt(value: float | None, spec: str) -> str:
@@ -45,11 +49,20 @@ class StatusSnapshot:
                 f"train step {self.train_step if self.train_step is not None else '-'} "
                 f"loss {fmt(self.train_loss, '.4f')} | model {self.model_version or '-'} | "
                 f"poses {self.poses_total}: rot {fmt(self.rot_err_deg, '.1f')} deg, "
-                f"trans {fmt(self.trans_err_cm, '.1f')} cm (median of {self.matched_objects})")
+                f"trans {fmt(self.trans_err_cm, '.1f')} cm (median of {self.matched_objects}){self._gate()}")
+
+    def _gate(self) -> str:
+        if self.candidate is None and self.served_score is None:
+            return ""
+        served = "-" if self.served_score is None else f"{self.served_score:.2f}"
+        last = "" if self.candidate is None else (
+            f", candidate step {self.candidate.step} {self.candidate.score:.2f} "
+            f"{'promoted' if self.candidate.promoted else 'held back'}")
+        return f" | gate: served {served}{last}"
 
 
 class PipelineStatus:
-    def __init__(self, metrics_csv: Path | None = None):
+    def __init__(self, run_dir: Path | None = None):
         self._lock = threading.Lock()
         self._frame_times: deque[float] = deque()
         self._frames_total = 0
@@ -57,7 +70,7 @@ class PipelineStatus:
         self._gt: OrderedDict[tuple[str, int], dict[int, ObjectAnnotation]] = OrderedDict()
         self._errors: deque[tuple[float, float, float]] = deque()  # (time, rot deg, trans cm)
         self._model_version: str | None = None
-        self._metrics_csv = metrics_csv
+        self._run_dir = run_dir
 
     def on_frame(self, meta: FrameMeta) -> None:
         now = time.monotonic()
@@ -100,12 +113,14 @@ class PipelineStatus:
             fps = (len(self._frame_times) - 1) / span if span > 0 else 0.0
             rot = [e[1] for e in self._errors]
             trans = [e[2] for e in self._errors]
-            step, loss = read_last_metrics(self._metrics_csv)
+            step, loss = read_last_metrics(self._run_dir / METRICS_CSV if self._run_dir else None)
+            decisions = read_decisions(self._run_dir) if self._run_dir else []
             return StatusSnapshot(frames_per_s=fps, frames_total=self._frames_total, poses_total=self._poses_total,
                                   model_version=self._model_version, train_step=step, train_loss=loss,
                                   rot_err_deg=float(np.median(rot)) if rot else None,
                                   trans_err_cm=float(np.median(trans)) if trans else None,
-                                  matched_objects=len(rot))
+                                  matched_objects=len(rot), served_score=served_score(decisions),
+                                  candidate=decisions[-1] if decisions else None)
 
 
 def read_last_metrics(path: Path | None) -> tuple[int | None, float | None]:

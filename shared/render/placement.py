@@ -11,6 +11,7 @@ CONVENTIONS
 from __future__ import annotations
 
 import numpy as np
+import trimesh
 
 from fsnet.shared.geometry.boxes import box_corners_obj
 from fsnet.shared.geometry.rotations import axis_angle_to_matrix
@@ -19,16 +20,34 @@ from fsnet.shared.geometry.rotations import axis_angle_to_matrix
 R_WORLD_FROM_UPRIGHT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
+def about_vertical(yaw_rad: float) -> np.ndarray:
+    """(3, 3) rotation by ``yaw_rad`` about world +Z: a heading on the table."""
+    return axis_angle_to_matrix(np.array([0.0, 0.0, yaw_rad]))
+
+
 def rest_rotation(yaw_rad: float, tilt_axis_rad: float = 0.0, tilt_rad: float = 0.0) -> np.ndarray:
     """``R_world_from_obj`` (3, 3): upright, turned by ``yaw_rad`` about world Z, then tilted.
 
     The tilt turns by ``tilt_rad`` about the horizontal axis at angle ``tilt_axis_rad`` from world X.
     """
-    R = axis_angle_to_matrix(np.array([0.0, 0.0, yaw_rad])) @ R_WORLD_FROM_UPRIGHT
+    R = about_vertical(yaw_rad) @ R_WORLD_FROM_UPRIGHT
     if tilt_rad:
         axis = np.array([np.cos(tilt_axis_rad), np.sin(tilt_axis_rad), 0.0])
         R = axis_angle_to_matrix(axis * tilt_rad) @ R
     return R
+
+
+def stable_rotations(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh's stable resting orientations on the table and how likely each is.
+
+    From trimesh's ``compute_stable_poses`` (the faces of the convex hull the centre of mass falls
+    inside, each with the chance that the object, dropped in a random orientation, comes to rest on
+    it). Returns (P, 3, 3) ``R_world_from_obj`` with the support face on the table (turn them about
+    world Z for a heading) and (P,) probabilities that sum to 1.
+    """
+    transforms, probabilities = trimesh.poses.compute_stable_poses(mesh)
+    probabilities = np.asarray(probabilities, dtype=np.float64)
+    return np.asarray(transforms)[:, :3, :3], probabilities / probabilities.sum()
 
 
 def rest_height_m(vertices_obj_m: np.ndarray, R_world_from_obj: np.ndarray) -> float:

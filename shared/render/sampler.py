@@ -7,6 +7,7 @@ scene depends only on its seed. Conventions are those of shared/render/scene.py.
 from __future__ import annotations
 
 import colorsys
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -16,7 +17,14 @@ import trimesh
 from fsnet.shared.categories import Category, check_category
 from fsnet.shared.geometry.transforms import make_transform
 from fsnet.shared.messages import Intrinsics
-from fsnet.shared.render.placement import footprint_radius_m, place_footprint, rest_height_m, rest_rotation
+from fsnet.shared.render.placement import (
+    about_vertical,
+    footprint_radius_m,
+    place_footprint,
+    rest_height_m,
+    rest_rotation,
+    stable_rotations,
+)
 from fsnet.shared.render.scene import Camera, Distractor, Light, Material, PlacedObject, Scene, Table, View
 from fsnet.shared.render.textures import table_texture
 from fsnet.shared.render.viewpoint import aim_T_world_from_light, look_at_T_world_from_cam, spherical_offset_m
@@ -27,6 +35,7 @@ ShapePicker = Callable[[Category, np.random.Generator], ObjectShape]
 
 _DISTRACTOR_KINDS = ("box", "cylinder", "sphere", "cone", "capsule")
 _EXTRA_PICKS = 10
+_STABLE_CACHE = 512
 
 
 class NothingFitsError(ValueError):
@@ -44,6 +53,9 @@ class SceneConfig:
         footprint_gap_m: clearance between footprints.
         tilt_probability: chance that an object leans instead of standing upright.
         max_tilt_deg: largest lean.
+        stable_pose_probability: chance that an object rests in one of its mesh's stable poses (on its
+            side, its back, upside down, ...), drawn by how likely each is (``stable_rotations``),
+            instead of standing upright or leaning.
         table_side_m: edge length of the square table.
         camera_distance_m: camera to look-at point.
         camera_elevation_deg: camera height angle above the table plane.
@@ -58,6 +70,7 @@ class SceneConfig:
     footprint_gap_m: float = 0.01
     tilt_probability: float = 0.15
     max_tilt_deg: float = 20.0
+    stable_pose_probability: float = 0.0
     table_side_m: tuple[float, float] = (2.0, 4.0)
     camera_distance_m: tuple[float, float] = (0.4, 1.2)
     camera_elevation_deg: tuple[float, float] = (20.0, 75.0)
@@ -76,6 +89,8 @@ class SceneConfig:
         if self.objects[1] > 65535:
             raise ValueError(f"scene setting objects = {self.objects}: at most 65535 instances fit a "
                              "uint16 mask")
+        if not 0.0 <= self.stable_pose_probability <= 1.0:
+            raise ValueError(f"stable_pose_probability must be in [0, 1], got {self.stable_pose_probability}")
         if self.placement_radius_m <= 0:
             raise ValueError(f"placement_radius_m must be > 0, got {self.placement_radius_m}")
         if self.camera_distance_m[0] <= 0.1:
@@ -122,6 +137,7 @@ class SceneSampler:
         self.config = config
         self.categories = tuple(check_category(c) for c in categories)
         self._pick_shape = pick_shape
+        self._stable: OrderedDict[str, tuple[np.ndarray, np.ndarray]] = OrderedDict()  # by mesh_id, LRU
 
     # --- scenes -----------------------------------------------------------------------
 
@@ -169,14 +185,28 @@ class SceneSampler:
         The new footprint is appended to ``footprints``.
         """
         cfg = self.config
-        tilt = np.radians(rng.uniform(0.0, cfg.max_tilt_deg)) if rng.random() < cfg.tilt_probability else 0.0
-        R = rest_rotation(rng.uniform(0.0, 2 * np.pi), rng.uniform(0.0, 2 * np.pi), tilt)
+        # Drawn only when enabled: scenes of the default configuration keep their random stream.
+        if cfg.stable_pose_probability and rng.random() < cfg.stable_pose_probability:
+            rotations, probabilities = self._stable_rotations(shape)
+            R = about_vertical(rng.uniform(0.0, 2 * np.pi)) @ rotations[rng.choice(len(probabilities), p=probabilities)]
+        else:
+            tilt = np.radians(rng.uniform(0.0, cfg.max_tilt_deg)) if rng.random() < cfg.tilt_probability else 0.0
+            R = rest_rotation(rng.uniform(0.0, 2 * np.pi), rng.uniform(0.0, 2 * np.pi), tilt)
         radius = footprint_radius_m(shape.size_m, R)
         xy = place_footprint(radius, footprints, cfg.placement_radius_m, cfg.footprint_gap_m, rng)
         if xy is None:
             return None
         footprints.append((xy[0], xy[1], radius))
         return make_transform(R, [xy[0], xy[1], rest_height_m(np.asarray(shape.mesh.vertices), R)])
+
+    def _stable_rotations(self, shape: ObjectShape) -> tuple[np.ndarray, np.ndarray]:
+        # compute_stable_poses costs 30-700 ms a mesh: once per mesh while it is among the recent ones.
+        if shape.mesh_id not in self._stable:
+            self._stable[shape.mesh_id] = stable_rotations(shape.mesh)
+            if len(self._stable) > _STABLE_CACHE:
+                self._stable.popitem(last=False)
+        self._stable.move_to_end(shape.mesh_id)
+        return self._stable[shape.mesh_id]
 
     def _distractors(self, footprints: list[tuple[float, float, float]], rng: np.random.Generator
                      ) -> list[Distractor]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from fsnet.shared.train.config import OptimConfig, TrainConfig
 
 TRAIN_PRESETS: dict[str, TrainConfig] = {
@@ -16,3 +18,10 @@ def preset_train_defaults(name: str) -> TrainConfig:
     if name not in TRAIN_PRESETS:
         raise ValueError(f"unknown preset {name!r}; one of {sorted(TRAIN_PRESETS)}")
     return TRAIN_PRESETS[name]
+
+
+def finetune_optim(optim: OptimConfig) -> OptimConfig:
+    """The schedule of a run that starts from a trained model (``--init-from``) and sets no ``--lr``: the
+    preset's third stage (``lr * lr_decay ** 2``), so fine-tuning refines the model instead of undoing it
+    at the rate of a run from scratch."""
+    return replace(optim, lr=optim.lr * optim.lr_decay ** 2)

@@ -10,9 +10,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fsnet.shared.bop.reader import read_bop_frames
 from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.data.box_jitter import BoxJitterConfig
 from fsnet.shared.data.collate import collate
-from fsnet.shared.data.samples import ObjectSample
+from fsnet.shared.data.crop import CropConfig
+from fsnet.shared.data.samples import ObjectSample, SampleConfig, samples_from_frame
 from fsnet.shared.geometry.rotations import rotation_error_deg
 
 VAL_CSV = "val.csv"
@@ -25,6 +28,22 @@ class Validator:
     (Y-axis angle for symmetric objects), translation error in cm and size error in cm (mean
     absolute extent error).
     """
+
+    @classmethod
+    def from_folder(cls, folder: Path, crop: CropConfig, n_objects: int) -> Validator:
+        """The first ``n_objects`` objects of a BOP folder, cropped at their ground-truth boxes without jitter
+        (what inference with perfect detections sees), points drawn with a fixed seed: the same objects in
+        every run. Raises ValueError when the folder has no usable object."""
+        rng = np.random.default_rng(12345)
+        config = SampleConfig(crop=crop, jitter=BoxJitterConfig(shift_fraction=0.0, scale_range=(1.0, 1.0)))
+        samples: list[ObjectSample] = []
+        for frame in read_bop_frames(folder):
+            samples.extend(samples_from_frame(frame, config, rng))
+            if len(samples) >= n_objects:
+                break
+        if not samples:
+            raise ValueError(f"no usable validation object in {folder}")
+        return cls(samples[:n_objects])
 
     def __init__(self, samples: Sequence[ObjectSample], batch_size: int = 64):
         if not samples:

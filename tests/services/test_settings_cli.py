@@ -35,6 +35,8 @@ def samples(tmp_path_factory) -> dict[str, tuple[Any, Any]]:
         "data": ([str(root / "data_a"), str(root / "data_b")], [root / "data_a", root / "data_b"]),
         "val_data": (str(root / "val"), root / "val"),
         "init_from": (str(root / "ckpt"), root / "ckpt"),
+        "gate_data": (str(root / "val"), root / "val"),
+        "gate_baseline": (str(root / "ckpt"), root / "ckpt"),
         "checkpoint": (str(root / "ckpt"), root / "ckpt"),
         "meshes": (str(root / "meshes"), root / "meshes"),
         "runs_dir": (str(root / "runs"), root / "runs"),

@@ -10,9 +10,11 @@ from pathlib import Path
 
 import pytest
 
+from fsnet.shared.default_model import DEFAULT_MODEL_DIR
 from fsnet.shared.model.checkpoint import load_model
 from fsnet.shared.train.checkpoint import latest_checkpoint
 from fsnet.shared.train.metrics import MetricsLog
+from fsnet.shared.train.promotion_log import read_decisions
 
 FSNET = [sys.executable, "-m", "fsnet.services"]
 SMALL_CAMERA = ["--width", "320", "--height", "240", "--fx", "300", "--fy", "300", "--cx", "159.5", "--cy", "119.5"]
@@ -107,3 +109,29 @@ def test_eval_of_the_shipped_model_writes_a_report(tiny_dataset, tmp_path):
     assert "IoU50" in (out / "metrics.md").read_text() and not (out / "overlays").exists()
     assert json.loads((out / "run.json").read_text())["draws_per_object"] == 2
     assert json.loads((out / "metrics.json").read_text())["n_objects"] > 0
+
+
+@pytest.mark.slow
+def test_the_gate_holds_back_checkpoints_worse_than_the_served_model(tiny_dataset, tmp_path):
+    """Two steps from scratch cannot match the shipped model: both checkpoints are written, neither promoted."""
+    out = tmp_path / "gated"
+    result = run([*FSNET, "train", "--data", str(tiny_dataset), "--out", str(out), "--batch-size", "4", "--steps", "2",
+                  "--checkpoint-every", "1", "--torch-threads", "1", "--gate-data", str(tiny_dataset),
+                  "--gate-baseline", str(DEFAULT_MODEL_DIR), "--gate-objects", "16"])
+    assert result.returncode == 0, result.stderr[-2000:]
+    decisions = read_decisions(out)
+    assert [(d.step, d.promoted) for d in decisions] == [(1, False), (2, False)]
+    assert all(d.score > d.served_score for d in decisions) and decisions[0].served_score == decisions[1].served_score
+    assert "the served model" in result.stderr and result.stderr.count("held back") == 2
+    assert latest_checkpoint(out).name == "step-000002"
+
+
+def test_fine_tuning_starts_at_the_third_stage_of_the_schedule(tiny_dataset, clean_fsnet_env):
+    from fsnet.services.train.service import build_configs
+    from fsnet.services.train.settings import TrainSettings
+
+    scratch, _ = build_configs(TrainSettings(data=[tiny_dataset]))
+    tuned, _ = build_configs(TrainSettings(data=[tiny_dataset], init_from=DEFAULT_MODEL_DIR))
+    assert tuned.optim.lr == pytest.approx(scratch.optim.lr * scratch.optim.lr_decay ** 2)
+    given, _ = build_configs(TrainSettings(data=[tiny_dataset], init_from=DEFAULT_MODEL_DIR, lr=0.01))
+    assert given.optim.lr == 0.01

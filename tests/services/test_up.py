@@ -89,7 +89,7 @@ def test_the_whole_pipeline(tmp_path):
     run_dir = tmp_path / "runs" / "e2e"
     up = Up(["--zenoh-listen", endpoint, "--port", str(port), "--run-dir", str(run_dir), "--workers", "2",
              "--fps", "3", "--steps", "120", "--checkpoint-every", "6", "--batch-size", "8", "--width", "320",
-             "--height", "240", "--from-scratch"], cwd=tmp_path)
+             "--height", "240", "--from-scratch", "--gate-scenes", "0"], cwd=tmp_path)  # every checkpoint served
     frames: list[Frame] = []
     poses: list[PoseEstimate] = []
     try:

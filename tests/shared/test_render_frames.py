@@ -109,6 +109,20 @@ def test_views_of_a_scene_share_its_objects(backend):
         np.testing.assert_allclose(v0.T_world_from_cam @ Ta, v1.T_world_from_cam @ Tb, atol=1e-9)
 
 
+def check_placement(scene, config: SceneConfig) -> None:
+    """Every object touches the table, inside the placement disc, its footprint clear of the others'."""
+    discs = []
+    for obj in scene.objects:
+        T = obj.T_world_from_obj
+        world = np.asarray(obj.shape.mesh.vertices) @ T[:3, :3].T + T[:3, 3]
+        assert world[:, 2].min() == pytest.approx(0.0, abs=1e-9), "resting on the table"
+        discs.append((T[0, 3], T[1, 3], footprint_radius_m(obj.shape.size_m, T[:3, :3])))
+        assert np.hypot(T[0, 3], T[1, 3]) + discs[-1][2] <= config.placement_radius_m + 1e-9
+    for i, (xi, yi, ri) in enumerate(discs):
+        for xj, yj, rj in discs[i + 1:]:
+            assert np.hypot(xi - xj, yi - yj) >= ri + rj + config.footprint_gap_m - 1e-9
+
+
 def test_scenes_stand_objects_on_the_table_without_overlap():
     shapes = ShapeSource(CATEGORIES, split="test", instances_per_category=20)
     config = SceneConfig(objects=(5, 5), tilt_probability=0.5)
@@ -116,16 +130,7 @@ def test_scenes_stand_objects_on_the_table_without_overlap():
     seeds = FrameSeeds(11)
     for s in range(15):
         scene = sampler.sample_scene(seeds.scene_rng(s))
-        discs = []
-        for obj in scene.objects:
-            T = obj.T_world_from_obj
-            world = np.asarray(obj.shape.mesh.vertices) @ T[:3, :3].T + T[:3, 3]
-            assert world[:, 2].min() == pytest.approx(0.0, abs=1e-9), "resting on the table"
-            discs.append((T[0, 3], T[1, 3], footprint_radius_m(obj.shape.size_m, T[:3, :3])))
-            assert np.hypot(T[0, 3], T[1, 3]) + discs[-1][2] <= config.placement_radius_m + 1e-9
-        for i, (xi, yi, ri) in enumerate(discs):
-            for xj, yj, rj in discs[i + 1:]:
-                assert np.hypot(xi - xj, yi - yj) >= ri + rj + config.footprint_gap_m - 1e-9
+        check_placement(scene, config)
         view = sampler.sample_view(seeds.view_rng(s, 0), scene, INTR)
         centroid = np.mean([o.T_world_from_obj[:3, 3] for o in scene.objects], axis=0)
         distance = np.linalg.norm(view.camera.T_world_from_cam[:3, 3] - centroid)

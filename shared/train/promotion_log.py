@@ -1,0 +1,59 @@
+"""The record of gated promotion (shared/train/promotion.py): ``promotion.csv`` in the run folder.
+
+One row per candidate checkpoint: ``step`` (int), ``score`` (float, lower is better), ``served_score``
+(the bar it was held to; empty when nothing was served yet) and ``promoted`` (0 or 1). Kept apart from the
+gate so that ``fsnet up``'s status line reads it without loading torch.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+PROMOTION_CSV = "promotion.csv"
+_FIELDS = ("step", "score", "served_score", "promoted")
+
+
+@dataclass(frozen=True)
+class PromotionDecision:
+    step: int
+    score: float
+    served_score: float | None  # the bar the candidate was held to (None: nothing served yet)
+    promoted: bool
+
+
+def record_decision(run_dir: Path, decision: PromotionDecision) -> None:
+    path = Path(run_dir) / PROMOTION_CSV
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        writer = csv.writer(f)
+        if new:
+            writer.writerow(_FIELDS)
+        bar = "" if decision.served_score is None else f"{decision.served_score:.6f}"
+        writer.writerow([decision.step, f"{decision.score:.6f}", bar, int(decision.promoted)])
+
+
+def read_decisions(run_dir: Path) -> list[PromotionDecision]:
+    """Every decision recorded in ``run_dir`` (none for a run without a gate)."""
+    path = Path(run_dir) / PROMOTION_CSV
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if set(_FIELDS) <= r.keys() and r["promoted"] in ("0", "1")]
+    return [PromotionDecision(int(r["step"]), float(r["score"]),
+                              float(r["served_score"]) if r["served_score"] else None, r["promoted"] == "1")
+            for r in rows]
+
+
+def served_score(decisions: list[PromotionDecision]) -> float | None:
+    """The bar after ``decisions``: the last promoted score, else the bar the first candidate was held to."""
+    promoted = [d for d in decisions if d.promoted]
+    if promoted:
+        return promoted[-1].score
+    return decisions[0].served_score if decisions else None
+
+
+def resumed_served_score(run_dir: Path) -> float | None:
+    """The bar a resumed run holds its candidates to (None: a run whose gate has not decided yet)."""
+    return served_score(read_decisions(run_dir))

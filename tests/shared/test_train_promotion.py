@@ -1,0 +1,86 @@
+"""Gated promotion (shared/train/promotion.py): real checkpoints scored on rendered validation frames; a worse
+candidate is held back, one at least as good is promoted, the record survives a restart, and the status
+line of ``fsnet up`` shows it."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from fsnet.shared.data.crop import CropConfig
+from fsnet.shared.default_model import DEFAULT_MODEL_DIR
+from fsnet.shared.model.checkpoint import save_model
+from fsnet.shared.model.presets import preset_config
+from fsnet.shared.pipeline.status import PipelineStatus
+from fsnet.shared.train.promotion import PromotionGate
+from fsnet.shared.train.promotion_log import PromotionDecision, read_decisions, record_decision, resumed_served_score
+from fsnet.shared.train.validation import Validator
+
+
+@pytest.fixture(scope="module")
+def validator(tmp_path_factory) -> Validator:
+    out = tmp_path_factory.mktemp("gate") / "val"
+    result = subprocess.run([sys.executable, "-m", "fsnet.services", "dataset", "--out", str(out), "--split", "test",
+                             "--scenes", "3", "--frames-per-scene", "1", "--seed", "11"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return Validator.from_folder(out, CropConfig(n_points=preset_config("cpu").n_points), n_objects=24)
+
+
+@pytest.fixture(scope="module")
+def random_model(tmp_path_factory) -> Path:
+    torch.manual_seed(0)
+    return save_model(tmp_path_factory.mktemp("random") / "model", preset_config("cpu").setup(), step=0)
+
+
+@pytest.mark.slow
+def test_a_worse_candidate_is_held_back_and_one_as_good_is_promoted(validator, random_model, tmp_path):
+    gate = PromotionGate(validator, tmp_path)
+    gate.served_score = served = gate.score(DEFAULT_MODEL_DIR)
+    worse = gate.consider(random_model, step=10)
+    assert not worse.promoted and worse.score > served and gate.served_score == served
+    same = shutil.copytree(DEFAULT_MODEL_DIR, tmp_path / "copy")
+    equal = gate.consider(same, step=20)
+    assert equal.promoted and equal.score == pytest.approx(served) and equal.served_score == served
+    assert [(d.step, d.promoted) for d in read_decisions(tmp_path)] == [(10, False), (20, True)]
+    assert resumed_served_score(tmp_path) == pytest.approx(equal.score, abs=1e-5)
+
+
+@pytest.mark.slow
+def test_a_better_candidate_is_promoted_and_raises_the_bar(validator, random_model, tmp_path):
+    gate = PromotionGate(validator, tmp_path)
+    gate.served_score = gate.score(random_model)
+    better = gate.consider(DEFAULT_MODEL_DIR, step=5)
+    assert better.promoted and better.score < better.served_score
+    assert gate.served_score == better.score
+    assert not gate.consider(random_model, step=6).promoted  # the bar is now the better model's score
+
+
+@pytest.mark.slow
+def test_without_a_baseline_the_first_candidate_is_promoted(validator, random_model, tmp_path):
+    first = PromotionGate(validator, tmp_path).consider(random_model, step=1)
+    assert first.promoted and first.served_score is None
+
+
+def test_a_restart_keeps_the_bar(tmp_path):
+    record_decision(tmp_path, PromotionDecision(step=50, score=9.0, served_score=7.5, promoted=False))
+    assert resumed_served_score(tmp_path) == 7.5  # nothing promoted yet: the baseline's bar
+    record_decision(tmp_path, PromotionDecision(step=100, score=7.0, served_score=7.5, promoted=True))
+    record_decision(tmp_path, PromotionDecision(step=150, score=7.9, served_score=7.0, promoted=False))
+    assert resumed_served_score(tmp_path) == 7.0
+    with open(tmp_path / "promotion.csv", "a") as f:
+        f.write("200,6.5")  # a row cut short by a kill is not a decision
+    assert [d.step for d in read_decisions(tmp_path)] == [50, 100, 150]
+
+
+def test_the_status_line_shows_the_served_and_the_candidate_scores(tmp_path):
+    assert "gate" not in PipelineStatus(run_dir=tmp_path).snapshot().line()
+    record_decision(tmp_path, PromotionDecision(step=100, score=7.0, served_score=7.5, promoted=True))
+    record_decision(tmp_path, PromotionDecision(step=150, score=7.9, served_score=7.0, promoted=False))
+    line = PipelineStatus(run_dir=tmp_path).snapshot().line()
+    assert line.endswith("| gate: served 7.00, candidate step 150 7.90 held back"), line

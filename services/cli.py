@@ -213,6 +213,32 @@ def bench_model(
     write_json(json_path, figures)
 
 
+@bench_app.command("labels")
+def bench_labels(
+    data: Annotated[Path, typer.Option(help="BOP folder with instance masks (one that fsnet dataset wrote)")],
+    max_frames: Annotated[int | None, typer.Option(min=1, help="only the first N frames")] = None,
+    json_path: JsonOpt = None,
+) -> None:
+    """Box relabelling (what training uses) against the instance masks: % of sampled points it gets wrong."""
+    from fsnet.tools.bench.labels import run_labels_bench
+    from fsnet.tools.bench.report import write_json
+
+    if not data.is_dir():
+        raise fail(f"--data {str(data)!r} is not a folder")
+    try:
+        figures = run_labels_bench(data, max_frames)
+    except (ValueError, FileNotFoundError) as e:
+        raise fail(str(e)) from None
+    categories = sorted(k.removeprefix("box_only_pct_") for k in figures if k.startswith("box_only_pct_"))
+    typer.echo(f"{int(figures['points'])} sampled points of {data}; % labelled object by the box but background by "
+               "the mask (box only), and the reverse (mask only)")
+    for category in categories:
+        typer.echo(f"  {category:8s} box only {figures[f'box_only_pct_{category}']:5.2f}  "
+                   f"mask only {figures[f'mask_only_pct_{category}']:5.2f}")
+    typer.echo(f"  {'all':8s} box only {figures['box_only_pct']:5.2f}  mask only {figures['mask_only_pct']:5.2f}")
+    write_json(json_path, figures)
+
+
 @bench_app.command("all")
 def bench_all(
     out: Annotated[Path, typer.Option(help="folder for bench.json and bench.md")] = Path("docs/bench"),

@@ -3,8 +3,9 @@
 A setting is declared once, as a field of a pydantic settings model (type, default, range, description), and
 becomes both the variable ``FSNET_<NAME>`` (pydantic-settings) and the flag ``--<name>`` (here). Every flag
 defaults to "not given", so the environment, then the field's default, stays in force; ``--help`` shows the
-field's description, its variable, its default and its range, read from the model. Validation is the model's
-alone: a bad flag and a bad variable give the same one-line error.
+field's description, its variable, its default and its range, read from the model. Validation is the
+model's: a bad flag and a bad variable give the same one-line error, except a flag click cannot parse as
+its type (``--port abc``), which click refuses first.
 
 Fields typed ``SecretStr`` get no flag (a process's arguments are visible to every user through ``ps``): the
 command's help lists them as environment-only.

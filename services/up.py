@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Literal
 
 from pydantic import Field, field_validator
+from pydantic_settings import SettingsConfigDict
 
 from fsnet.shared.default_model import DEFAULT_MODEL_DIR
 from fsnet.shared.messages.frame import decode_frame
@@ -29,6 +30,7 @@ from fsnet.shared.pipeline.status import PipelineStatus
 from fsnet.shared.pipeline.supervisor import Supervisor
 from fsnet.shared.security import generate_keypair
 from fsnet.shared.settings import FsnetSettings
+from fsnet.shared.train.promotion_log import PROMOTED_DIR
 from fsnet.shared.transport.session import open_session
 from fsnet.shared.transport.settings import ROUTER_ENDPOINT, ZenohSettings, check_endpoint
 from fsnet.shared.transport.subscribers import DecodingSubscriber
@@ -58,13 +60,21 @@ class UpSettings(FsnetSettings):
                               description="render width, intrinsics scaled (default: the renderers')")
     height: int | None = Field(default=None, ge=16, le=4096, description="render height (default: the renderers')")
     seed: int = Field(default=0, ge=0, lt=2 ** 32, description="master seed of the render workers and the trainer")
-    gate_scenes: int = Field(default=6, ge=0, le=1000, description=(
-        "scenes (2 views each) of the fixed validation set rendered at start for gated promotion: a checkpoint is "
-        "announced only when it scores at least as well as the served model (docs/training.md); 0: no gate"))
+    gate_scenes: int = Field(default=16, ge=0, le=1000, description=(
+        "scenes (2 views each) of the fixed validation set rendered at start for gated promotion "
+        "(docs/training.md); 0: no gate, every checkpoint is served"))
+
+    # Its own variables (FSNET_UP_STEPS, ...): the children inherit the environment, and FSNET_STEPS or
+    # FSNET_ZENOH_LISTEN mean something else to them.
+    model_config = SettingsConfigDict(env_prefix="FSNET_UP_")
 
     @property
     def gate_dir(self) -> Path:
         return self.run_dir / "gate-data"
+
+    @property
+    def promoted_dir(self) -> Path:
+        return self.run_dir / PROMOTED_DIR
 
     @field_validator("zenoh_listen")
     @classmethod
@@ -94,6 +104,8 @@ def trained_steps(run_dir: Path) -> int:
 
 def child_commands(plan: UpSettings, target_steps: int) -> dict[str, list[str]]:
     """The command line of every child, by name, in start order."""
+    from fsnet.shared.model.checkpoint import MODEL_WEIGHTS  # torch: not at `fsnet --help`
+
     fsnet = plan.fsnet()
     commands = {"router": [*fsnet, "router", "--zenoh-listen", plan.zenoh_listen]}
     resolution = [*(["--width", str(plan.width)] if plan.width else []),
@@ -107,16 +119,28 @@ def child_commands(plan: UpSettings, target_steps: int) -> dict[str, list[str]]:
              "--seed", str(plan.seed), "--torch-threads", "1", "--announce-grace-s", "2", *plan.zenoh_client()]
     if plan.batch_size:
         train += ["--batch-size", str(plan.batch_size)]
-    if not plan.from_scratch and (DEFAULT_MODEL_DIR / "model.safetensors").is_file():
-        # The server starts on the default model: the trainer fine-tunes it, and its gate holds every candidate
-        # to the default's score. From scratch, the bar is the run's own last promoted checkpoint.
+    if not plan.from_scratch and (DEFAULT_MODEL_DIR / MODEL_WEIGHTS).is_file():
         train += ["--init-from", str(DEFAULT_MODEL_DIR)]
+    serve = [*fsnet, "serve", "--host", plan.host, "--port", str(plan.port), "--subscribe", FRAMES_ALL,
+             "--torch-threads", "1", *plan.zenoh_client()]
     if plan.gate_scenes:
-        train += ["--gate-data", str(plan.gate_dir)]
+        # The server serves <run>/promoted only (the default model until a checkpoint beats it), and that
+        # model is the gate's bar, from scratch or not.
+        train += ["--gate-data", str(plan.gate_dir), "--gate-baseline", str(plan.promoted_dir)]
+        serve += ["--checkpoint", str(plan.promoted_dir)]
     commands["train"] = train
-    commands["serve"] = [*fsnet, "serve", "--host", plan.host, "--port", str(plan.port), "--subscribe", FRAMES_ALL,
-                         "--torch-threads", "1", *plan.zenoh_client()]
+    commands["serve"] = serve
     return commands
+
+
+def seed_promoted(plan: UpSettings) -> None:
+    """``<run>/promoted`` starts as the default model, the one servers serve before any promotion."""
+    from fsnet.shared.model.checkpoint import MODEL_WEIGHTS
+    from fsnet.shared.train.promotion import copy_model
+
+    plan.promoted_dir.mkdir(parents=True, exist_ok=True)
+    if not (plan.promoted_dir / MODEL_WEIGHTS).is_file() and (DEFAULT_MODEL_DIR / MODEL_WEIGHTS).is_file():
+        copy_model(DEFAULT_MODEL_DIR, plan.promoted_dir)
 
 
 def gate_data_command(plan: UpSettings) -> list[str]:
@@ -125,7 +149,7 @@ def gate_data_command(plan: UpSettings) -> list[str]:
     resolution = [*(["--width", str(plan.width)] if plan.width else []),
                   *(["--height", str(plan.height)] if plan.height else [])]
     return [*plan.fsnet(), "dataset", "--out", str(plan.gate_dir), "--split", "test", "--scenes",
-            str(plan.gate_scenes), "--frames-per-scene", "2", "--seed", str(plan.seed + 7919), *resolution]
+            str(plan.gate_scenes), "--frames-per-scene", "2", "--seed", str((plan.seed + 7919) % 2**32), *resolution]
 
 
 def wait_for_port(endpoint: str, timeout_s: float) -> bool:
@@ -157,8 +181,10 @@ def run_up(plan: UpSettings, echo=print) -> int:
     signing, verify = generate_keypair()
     keys = {"train": {"FSNET_MODEL_SIGNING_KEY": signing.to_base64()},
             "serve": {"FSNET_MODEL_VERIFY_KEY": verify.to_base64()}}
-    if plan.gate_scenes and not render_gate_data(plan, logs, echo):
-        return 2
+    if plan.gate_scenes:
+        if not render_gate_data(plan, logs, echo):
+            return 2
+        seed_promoted(plan)
     with Supervisor(log_dir=logs) as sup:
         sup.start("router", commands["router"])
         if not wait_for_port(plan.zenoh_listen, 20):

@@ -115,7 +115,10 @@ def _promotion_gate(settings: TrainSettings, config: TrainConfig) -> PromotionGa
     gate.served_score = resumed_served_score(settings.out) if settings.resume else None
     baseline = settings.gate_baseline or settings.init_from
     if gate.served_score is None and baseline is not None:
-        gate.served_score = gate.score(resolve_checkpoint(baseline))
+        model = resolve_checkpoint(baseline)
+        if model is None:
+            raise TrainingInputError(f"the gate's baseline {baseline} holds no model checkpoint")
+        gate.served_score = gate.score(model)
         log.info("promotion gate: the served model %s scores %.3f", baseline, gate.served_score)
     return gate
 

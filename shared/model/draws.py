@@ -30,11 +30,6 @@ class Draws:
     pool: tuple[torch.Tensor, ...]
     select: torch.Tensor
 
-    def __len__(self) -> int:
-        return self.select.shape[0]
-
-    def to(self, device: torch.device | str) -> Draws:
-        return Draws(tuple(p.to(device) for p in self.pool), self.select.to(device))
 
 
 def pool_sizes(n_points: int, pool_rate: int) -> tuple[int, int]:

@@ -43,10 +43,12 @@ def stable_rotations(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     From trimesh's ``compute_stable_poses`` (the faces of the convex hull the centre of mass falls
     inside, each with the chance that the object, dropped in a random orientation, comes to rest on
     it). Returns (P, 3, 3) ``R_world_from_obj`` with the support face on the table (turn them about
-    world Z for a heading) and (P,) probabilities that sum to 1.
+    world Z for a heading) and (P,) probabilities that sum to 1; P = 0 when trimesh finds none.
     """
     transforms, probabilities = trimesh.poses.compute_stable_poses(mesh)
     probabilities = np.asarray(probabilities, dtype=np.float64)
+    if not len(probabilities) or not probabilities.sum() > 0:
+        return np.zeros((0, 3, 3)), np.zeros(0)  # none found (an odd user mesh): the caller stands it upright
     return np.asarray(transforms)[:, :3, :3], probabilities / probabilities.sum()
 
 

@@ -186,8 +186,9 @@ class SceneSampler:
         """
         cfg = self.config
         # Drawn only when enabled: scenes of the default configuration keep their random stream.
-        if cfg.stable_pose_probability and rng.random() < cfg.stable_pose_probability:
-            rotations, probabilities = self._stable_rotations(shape)
+        stable = cfg.stable_pose_probability and rng.random() < cfg.stable_pose_probability
+        rotations, probabilities = self._stable_rotations(shape) if stable else (None, None)
+        if rotations is not None and len(rotations):  # a mesh trimesh finds no stable pose for stands upright
             R = about_vertical(rng.uniform(0.0, 2 * np.pi)) @ rotations[rng.choice(len(probabilities), p=probabilities)]
         else:
             tilt = np.radians(rng.uniform(0.0, cfg.max_tilt_deg)) if rng.random() < cfg.tilt_probability else 0.0

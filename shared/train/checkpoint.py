@@ -38,11 +38,10 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from fsnet.shared.files import fsync_dir, temp_path, write_atomic
+from fsnet.shared.model.checkpoint import MODEL_JSON, MODEL_WEIGHTS  # a checkpoint holds a model folder
 
 CHECKPOINTS_DIR = "checkpoints"
 LATEST = "LATEST"
-MODEL_WEIGHTS = "model.safetensors"
-MODEL_JSON = "model.json"
 OPTIMIZER_WEIGHTS = "optimizer.safetensors"
 TRAIN_STATE = "train_state.json"
 

@@ -8,7 +8,11 @@ promoted when its score is at most the served one; the first candidate of a run 
 The gate scores the checkpoint's own files (what servers would load), not the live model.
 
 Every decision is a row of ``promotion.csv`` in the run folder (shared/train/promotion_log.py); a resumed
-run takes its served score from the last promoted row, so restarts keep the gate's bar.
+run takes its served score from the last promoted row, so restarts keep the gate's bar. A promoted
+checkpoint's model files are also copied to ``<run>/promoted/``, which ``--keep-last`` never prunes: a
+server pointed at it (``fsnet serve --checkpoint <run>/promoted``, as ``fsnet up`` does) serves only
+promoted models, from files, across restarts. The gate scores with one draw per object (the plain eval
+forward), on the CPU.
 """
 
 from __future__ import annotations
@@ -19,8 +23,9 @@ from pathlib import Path
 
 import torch
 
-from fsnet.shared.model.checkpoint import load_model
-from fsnet.shared.train.promotion_log import PromotionDecision, record_decision
+from fsnet.shared.files import write_atomic
+from fsnet.shared.model.checkpoint import MODEL_JSON, MODEL_WEIGHTS, load_model
+from fsnet.shared.train.promotion_log import PROMOTED_DIR, PromotionDecision, record_decision
 from fsnet.shared.train.validation import Validator
 
 log = logging.getLogger(__name__)
@@ -29,6 +34,14 @@ log = logging.getLogger(__name__)
 def gate_score(figures: dict[str, float]) -> float:
     """The promotion criterion of a validation result (see the module docstring); lower is better."""
     return figures["rot_err_deg_mean"] + figures["trans_err_cm_mean"]
+
+
+def copy_model(checkpoint: Path, directory: Path) -> Path:
+    """Copy a checkpoint's model files (weights, then config, each atomically) into ``directory``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    for name in (MODEL_WEIGHTS, MODEL_JSON):
+        write_atomic(directory / name, (Path(checkpoint) / name).read_bytes())
+    return directory
 
 
 class PromotionGate:
@@ -42,7 +55,10 @@ class PromotionGate:
         self.served_score = served_score
 
     def score(self, checkpoint: Path) -> float:
-        model = load_model(checkpoint, device=self.device)
+        # Building the network draws its initial weights from the global generator, which training is using:
+        # forked, so a gated run draws what an uninterrupted and a resumed run draw.
+        with torch.random.fork_rng(devices=[]):
+            model = load_model(checkpoint, device=self.device)
         return gate_score(self.validator.evaluate(model, self.device))
 
     def consider(self, checkpoint: Path, step: int) -> PromotionDecision:
@@ -53,6 +69,7 @@ class PromotionGate:
         decision = PromotionDecision(step, score, bar, promoted)
         if promoted:
             self.served_score = score
+            copy_model(checkpoint, self.run_dir / PROMOTED_DIR)
         record_decision(self.run_dir, decision)
         log.info("candidate step %d scored %.3f (served %s): %s", step, score,
                  "-" if bar is None else f"{bar:.3f}", "promoted" if promoted else "held back")

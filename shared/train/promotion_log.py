@@ -1,4 +1,5 @@
-"""The record of gated promotion (shared/train/promotion.py): ``promotion.csv`` in the run folder.
+"""The record of gated promotion (shared/train/promotion.py) in the run folder: ``promotion.csv`` and the
+``promoted/`` model.
 
 One row per candidate checkpoint: ``step`` (int), ``score`` (float, lower is better), ``served_score``
 (the bar it was held to; empty when nothing was served yet) and ``promoted`` (0 or 1). Kept apart from the
@@ -12,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 PROMOTION_CSV = "promotion.csv"
+#: The last promoted model of a run (model.safetensors + model.json), never pruned: what its servers serve.
+PROMOTED_DIR = "promoted"
 _FIELDS = ("step", "score", "served_score", "promoted")
 
 

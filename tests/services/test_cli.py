@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 from fsnet.services.cli import app
 
 SUBCOMMANDS = [["render"], ["dataset"], ["train"], ["serve"], ["watch"], ["eval"], ["up"], ["router"], ["bench"],
-               ["bench", "transport"], ["bench", "render"], ["bench", "model"], ["bench", "serve"], ["bench", "all"],
-               ["experiment"]]
+               ["bench", "transport"], ["bench", "render"], ["bench", "model"], ["bench", "serve"], ["bench", "labels"],
+               ["bench", "all"], ["experiment"]]
 
 
 def test_top_level_help_lists_every_subcommand():

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from fsnet.services.cli import app
 from fsnet.services.infer.settings import InferSettings
-from fsnet.services.up import UpSettings, child_commands, gate_data_command
+from fsnet.services.up import UpSettings, child_commands, gate_data_command, seed_promoted
 from fsnet.shared.default_model import DEFAULT_MODEL_DIR
 from fsnet.shared.inference.checkpoints import resolve_checkpoint
 
@@ -40,9 +40,17 @@ def test_eval_default_loads_the_shipped_model_from_an_empty_folder(tmp_path, mon
 
 def test_fsnet_up_gates_promotion_on_a_validation_set_of_its_own(tmp_path, clean_fsnet_env):
     plan = UpSettings(run_dir=tmp_path / "up", width=320, height=240, seed=3)
-    train = child_commands(plan, target_steps=10)["train"]
+    commands = child_commands(plan, target_steps=10)
+    train, serve = commands["train"], commands["serve"]
     assert train[train.index("--gate-data") + 1] == str(tmp_path / "up" / "gate-data")
+    # The server serves the promoted folder only, and that model is the gate's bar.
+    assert train[train.index("--gate-baseline") + 1] == serve[serve.index("--checkpoint") + 1] == str(
+        tmp_path / "up" / "promoted")
+    seed_promoted(plan)
+    assert (plan.promoted_dir / "model.safetensors").read_bytes() == (DEFAULT_MODEL_DIR / "model.safetensors"
+                                                                      ).read_bytes()
     render = gate_data_command(plan)
     assert render[render.index("--out") + 1] == str(tmp_path / "up" / "gate-data")
     assert render[render.index("--split") + 1] == "test" and render[render.index("--width") + 1] == "320"
-    assert "--gate-data" not in child_commands(UpSettings(gate_scenes=0), target_steps=10)["train"]
+    ungated = child_commands(UpSettings(gate_scenes=0), target_steps=10)
+    assert "--gate-data" not in ungated["train"] and "--checkpoint" not in ungated["serve"]

@@ -22,7 +22,7 @@ def test_seeded_draws_are_a_function_of_the_seed_alone():
 def test_averaging_draws_are_object_major():
     d = averaging_draws(batch=3, draws_per_object=2, seed=7, n_points=32, pool_rate=4, device="cpu")
     seeds = seeded_draws([7, 8], 32, 4, "cpu")
-    assert len(d) == 6
+    assert d.select.shape == (6, 32) and d.pool[1].shape == (6, 8)
     for b in range(3):
         for k in range(2):
             assert torch.equal(d.select[2 * b + k], seeds.select[k])

@@ -48,6 +48,8 @@ def test_a_worse_candidate_is_held_back_and_one_as_good_is_promoted(validator, r
     equal = gate.consider(same, step=20)
     assert equal.promoted and equal.score == pytest.approx(served) and equal.served_score == served
     assert [(d.step, d.promoted) for d in read_decisions(tmp_path)] == [(10, False), (20, True)]
+    # The promoted model is kept where no pruning reaches it; the held-back one never got there.
+    assert (tmp_path / "promoted" / "model.safetensors").read_bytes() == (same / "model.safetensors").read_bytes()
     assert resumed_served_score(tmp_path) == pytest.approx(equal.score, abs=1e-5)
 
 
@@ -84,3 +86,12 @@ def test_the_status_line_shows_the_served_and_the_candidate_scores(tmp_path):
     record_decision(tmp_path, PromotionDecision(step=150, score=7.9, served_score=7.0, promoted=False))
     line = PipelineStatus(run_dir=tmp_path).snapshot().line()
     assert line.endswith("| gate: served 7.00, candidate step 150 7.90 held back"), line
+
+
+@pytest.mark.slow
+def test_scoring_leaves_the_training_random_stream_alone(validator, random_model, tmp_path):
+    """Building the scored network must not draw from the generator training draws its pooling from."""
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    PromotionGate(validator, tmp_path).score(random_model)
+    assert torch.equal(torch.get_rng_state(), before)

@@ -125,8 +125,10 @@ def child_commands(plan: UpSettings, target_steps: int) -> dict[str, list[str]]:
              "--torch-threads", "1", *plan.zenoh_client()]
     if plan.gate_scenes:
         # The server serves <run>/promoted only (the default model until a checkpoint beats it), and that
-        # model is the gate's bar, from scratch or not.
-        train += ["--gate-data", str(plan.gate_dir), "--gate-baseline", str(plan.promoted_dir)]
+        # model is the gate's bar, from scratch or not; with no model yet, the first checkpoint is promoted.
+        train += ["--gate-data", str(plan.gate_dir)]
+        if any((d / MODEL_WEIGHTS).is_file() for d in (plan.promoted_dir, DEFAULT_MODEL_DIR)):
+            train += ["--gate-baseline", str(plan.promoted_dir)]
         serve += ["--checkpoint", str(plan.promoted_dir)]
     commands["train"] = train
     commands["serve"] = serve

@@ -60,7 +60,7 @@ def run_dataset(settings: DatasetSettings, on_scene: Callable[[int], None] | Non
     renderer = build_renderer(settings, source_id=f"dataset-{settings.split}",
                               views_per_scene=settings.frames_per_scene)
     writer = BopWriter(settings.out, settings.split, settings.generation_record(), renderer.intrinsics,
-                       depth_scale_mm=settings.depth_scale_mm)
+                       depth_scale_mm=settings.depth_scale_mm, generation_defaults=settings.generation_defaults())
     report = write_dataset(renderer, writer, settings.scenes, settings.frames_per_scene, on_scene)
     if settings.contact_sheet:
         write_contact_sheet(settings.out, settings.split)

@@ -105,6 +105,12 @@ class SceneSettings(FsnetSettings):
         """Everything of these settings that decides frame content, as JSON values."""
         return self.model_dump(mode="json", include=set(SceneSettings.model_fields))
 
+    @classmethod
+    def generation_defaults(cls) -> dict[str, Any]:
+        """The record of the defaults. A setting added later defaults to what the older code did (as
+        ``stable_pose_probability = 0`` does), so a split recorded without it resumes at its default."""
+        return SceneSettings.model_construct().generation_record()
+
 
 class RenderSettings(SceneSettings, ZenohSettings):
     """``fsnet render``: a worker streaming frames on ``fsnet/frames/<source>``."""

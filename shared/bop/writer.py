@@ -106,6 +106,8 @@ class BopWriter:
             ``SPLIT/fsnet_split.json``; a later run into the same split must pass the same.
         intrinsics: the camera of every frame (``camera.json``).
         depth_scale_mm: millimetres per depth PNG unit.
+        generation_defaults: the value of every generation setting that reproduces the frames of code older
+            than the setting: a split recorded before a setting existed resumes when this run uses it.
 
     Raises:
         DatasetFolderError: ``root`` is not empty and not a dataset of ours (:func:`claim_folder`).
@@ -113,7 +115,7 @@ class BopWriter:
     """
 
     def __init__(self, root: Path, split: str, generation: dict[str, Any], intrinsics: Intrinsics,
-                 depth_scale_mm: float = 0.1):
+                 depth_scale_mm: float = 0.1, generation_defaults: dict[str, Any] | None = None):
         if depth_scale_mm <= 0:
             raise ValueError(f"depth_scale_mm must be > 0, got {depth_scale_mm}")
         self.root = Path(root)
@@ -122,7 +124,7 @@ class BopWriter:
         claim_folder(self.root)
         (self.root / layout.MODELS_DIR).mkdir(parents=True, exist_ok=True)
         (self.root / split).mkdir(parents=True, exist_ok=True)
-        self._check_generation(generation)
+        self._check_generation(generation, generation_defaults or {})
         camera_json = self.root / layout.CAMERA_JSON
         if not camera_json.exists():
             write_bop_json(camera_json, {"fx": intrinsics.fx, "fy": intrinsics.fy, "cx": intrinsics.cx,
@@ -133,16 +135,18 @@ class BopWriter:
         info_path = self.root / layout.MODELS_DIR / layout.MODELS_INFO_JSON
         self._models_info: dict[str, Any] = read_json(info_path) if info_path.exists() else {}
 
-    def _check_generation(self, generation: dict[str, Any]) -> None:
+    def _check_generation(self, generation: dict[str, Any], defaults: dict[str, Any]) -> None:
         path = self.root / self.split / layout.SPLIT_JSON
         record = {"generation": generation, "depth_scale": self.depth_scale_mm,
                   "model_frame": "fsnet canonical (docs/conventions.md): +Y up, origin at the tight box "
                                  "centre"}
         if path.exists():
             old = read_json(path)
+            old = {**old, "generation": {**{k: v for k, v in defaults.items() if k in generation},
+                                         **old.get("generation", {})}}
             if old != record:
-                differing = sorted(k for k in set(old.get("generation", {})) | set(generation)
-                                   if old.get("generation", {}).get(k) != generation.get(k))
+                differing = sorted(k for k in set(old["generation"]) | set(generation)
+                                   if old["generation"].get(k) != generation.get(k))
                 raise DatasetMismatchError(
                     f"{self.root / self.split} was generated with other settings "
                     f"({', '.join(differing) or 'depth scale / format'} differ); use another --out or "

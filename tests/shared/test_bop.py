@@ -146,6 +146,16 @@ def test_other_settings_into_the_same_split_are_refused(tmp_path):
     BopWriter(tmp_path, "test", {"seed": 2, "categories": ["mug"]}, INTR)  # another split is independent
 
 
+def test_a_split_recorded_before_a_setting_existed_resumes_at_its_default(tmp_path):
+    BopWriter(tmp_path, "train", {"seed": 1}, INTR)  # written by code without "lying"
+    defaults = {"seed": 0, "lying": 0.0}
+    BopWriter(tmp_path, "train", {"seed": 1, "lying": 0.0}, INTR, generation_defaults=defaults)
+    with pytest.raises(DatasetMismatchError, match=r"\(lying differ\)"):
+        BopWriter(tmp_path, "train", {"seed": 1, "lying": 0.5}, INTR, generation_defaults=defaults)
+    with pytest.raises(DatasetMismatchError, match=r"\(seed differ\)"):  # a recorded setting still counts
+        BopWriter(tmp_path, "train", {"seed": 0, "lying": 0.0}, INTR, generation_defaults=defaults)
+
+
 def test_the_writer_works_only_in_a_folder_of_its_own(tmp_path):
     foreign = tmp_path / "foreign"
     (foreign / "test" / "000000").mkdir(parents=True)  # what a resume would delete as an incomplete scene

@@ -31,6 +31,14 @@ TARGETS = (("iou50", 0.90), ("10deg5cm", 0.70), ("5deg5cm", 0.40))
 POINTS = ("iou25", "iou50", "iou75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm")
 
 
+PROJECT = Path(__file__).resolve().parents[1]
+
+
+def _in_project(path: str) -> str:
+    """A path inside the checkout relative to it (the shipped model resolves to an absolute path)."""
+    return os.path.relpath(path, PROJECT) if Path(path).is_relative_to(PROJECT) else path
+
+
 def _load(folder: Path) -> tuple[dict, dict] | None:
     if not (folder / "metrics.json").is_file():
         return None
@@ -84,8 +92,9 @@ def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = No
         "The shipped default model on the fixed test split and its robustness variants"
         + (", then the paper's studies re-run with this project's code and data." if studies_lines else "."),
         "",
-        f"Model `{run['model_version']}` (`{run['checkpoint']}`, weights SHA-256 `{run['sha256'][:16]}…`) on the fixed "
-        f"test split `{run['data']}` ({run['frames']} frames, unseen instances, sensor noise on). `make results` "
+        f"Model `{run['model_version']}` (`{_in_project(run['checkpoint'])}`, weights SHA-256 `{run['sha256'][:16]}…`) "
+        f"on the fixed test split `{run['data']}` ({run['frames']} frames, unseen instances, sensor noise on), each "
+        f"pose averaged over {run.get('draws_per_object', 1)} draws as `fsnet serve` does by default. `make results` "
         "regenerates this page (the dataset recipes and commands are in the Makefile; `make studies` re-runs the "
         "studies first); "
         "`fsnet eval --checkpoint default --data data/test` reproduces the main table.",

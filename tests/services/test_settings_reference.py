@@ -6,6 +6,7 @@ import difflib
 import math
 import re
 
+from fsnet.services.settings_cli import env_name
 from fsnet.services.settings_reference import REFERENCE, REGENERATE, main, registered_commands
 
 
@@ -25,8 +26,9 @@ def test_the_reference_has_a_row_per_setting_and_no_checkout_path(tmp_path):
         assert f"## `fsnet {name}`" in text
         for field in command.settings.model_fields:
             if field not in command.fixed:
-                assert f"`FSNET_{field.upper()}`" in text
+                assert f"`{env_name(command.settings, field)}`" in text
     assert "| `--models-dir` | `FSNET_MODELS_DIR` | models/default |" in text
+    assert "| `--steps` | `FSNET_UP_STEPS` |" in text  # fsnet up's own prefix
 
 
 def test_the_threat_models_table_of_limits_quotes_the_defaults_of_the_code():

@@ -58,10 +58,12 @@ results: install system-deps
 	$(FSNET) dataset --out data/test $(TEST_RECIPE)
 	$(FSNET) dataset --out data/test-clean $(TEST_RECIPE) --no-depth-noise
 	$(FSNET) dataset --out data/test-far $(TEST_RECIPE) --min-distance-m 1.2 --max-distance-m 2.0
+	$(FSNET) dataset --out data/test-resting $(TEST_RECIPE) --stable-pose-probability 0.5
 	$(FSNET) eval --checkpoint default --data data/test --out out/results/gt
 	$(FSNET) eval --checkpoint default --data data/test --boxes jitter --out out/results/jitter
 	$(FSNET) eval --checkpoint default --data data/test-clean --out out/results/clean
 	$(FSNET) eval --checkpoint default --data data/test-far --out out/results/far
+	$(FSNET) eval --checkpoint default --data data/test-resting --out out/results/resting
 	$(PY) -m fsnet.tools.results_doc out/results docs/results.md models/default/TRAINING.md docs/studies
 
 # The paper's studies under the `small` budget (hours on a 2-core CPU; each command resumes where it

@@ -2,7 +2,7 @@
 
     python -m fsnet.tools.results_doc OUT_DIR DOC_PATH [TRAINING_NOTES [STUDIES_DIR]]
 
-``OUT_DIR`` holds ``gt/``, ``jitter/``, ``clean/`` and ``far/`` (each with metrics.json, metrics.md,
+``OUT_DIR`` holds ``gt/``, ``jitter/``, ``clean/``, ``far/`` and ``resting/`` (each with metrics.json, metrics.md,
 run.json and the curve PNGs); the curves of ``gt`` are copied next to the document. ``STUDIES_DIR``
 (docs/studies, filled by :mod:`fsnet.tools.experiments.publish`) adds the section of the paper's studies.
 """
@@ -23,6 +23,8 @@ SETTINGS = (
     ("jitter", "2D boxes jittered like training (shift ±10 %, scale 0.9–1.2): the detector-like setting"),
     ("clean", "ground-truth boxes, the same scenes rendered without sensor noise"),
     ("far", "ground-truth boxes, camera 1.2–2.0 m away (training saw 0.4–1.2 m)"),
+    ("resting", "ground-truth boxes, half the objects in stable poses: on their side, back, upside down "
+                "(training saw them upright)"),
 )
 #: The accuracy the shipped default model must reach on the main setting (gt), as (operating point,
 #: minimum fraction of objects): the project's acceptance bar, published as the "Targets" table of

@@ -30,15 +30,11 @@ from pydantic_core import PydanticUndefined
 from rich.markup import escape
 
 from fsnet.services.errors import settings_or_exit
-from fsnet.shared.settings import FsnetSettings
+from fsnet.shared.settings import FsnetSettings, env_var
 
 _SCALARS = (bool, int, float, str, Path)
 _BOUNDS = ((annotated_types.Ge, "≥", "ge"), (annotated_types.Gt, ">", "gt"), (annotated_types.Le, "≤", "le"),
            (annotated_types.Lt, "<", "lt"))
-
-
-def env_name(cls: type[FsnetSettings], name: str) -> str:
-    return f"{cls.model_config.get('env_prefix', '')}{name}".upper()
 
 
 def flag_name(name: str) -> str:
@@ -106,7 +102,7 @@ def _number(value: float) -> str:
 def flag_help(cls: type[FsnetSettings], name: str, info: FieldInfo) -> str:
     """The description, then ``[env FSNET_NAME; default ...; range]``, escaped from rich markup (whose tags
     look like ``[env ...]`` and would swallow the brackets)."""
-    facts = [f"env {env_name(cls, name)}"]
+    facts = [f"env {env_var(cls, name)}"]
     facts += [f"default {d}" for d in [describe_default(field_default(info))] if d is not None]
     facts += [r for r in [describe_range(info)] if r]
     if get_origin(cli_type(info)) is list:
@@ -143,7 +139,7 @@ def help_panel(cls: type[FsnetSettings], declared_by: type) -> str | None:
 
 def flag_parameter(cls: type[FsnetSettings], name: str, info: FieldInfo, panel: str | None) -> inspect.Parameter:
     kind = cli_type(info)
-    declared = f"{flag_name(name)}/--no-{name.replace('_', '-')}" if kind is bool else flag_name(name)
+    declared = f"{flag_name(name)}/--no-{flag_name(name)[2:]}" if kind is bool else flag_name(name)
     option = typer.Option(declared, help=flag_help(cls, name, info), show_default=False, metavar=metavar(info),
                           rich_help_panel=panel)
     return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None,
@@ -173,7 +169,7 @@ class SettingsCommand:
         return list(inspect.signature(self.run, eval_str=True).parameters.values())[1:]
 
     def epilog(self) -> str | None:
-        lines = [f"{env_name(self.settings, n)}: {i.description}" for n, i in self.env_only_fields().items()]
+        lines = [f"{env_var(self.settings, n)}: {i.description}" for n, i in self.env_only_fields().items()]
         return escape("Environment only (secrets stay out of the process list): " + "; ".join(lines)) if lines \
             else None
 
@@ -205,4 +201,10 @@ def settings_command(app: typer.Typer, name: str, settings: type[FsnetSettings],
     return command
 
 
-__all__ = ["SettingsCommand", "env_name", "flag_name", "settings_command"]
+def registered_commands(app: typer.Typer) -> dict[str, SettingsCommand]:
+    """The commands of ``app`` that :func:`settings_command` registered, by name."""
+    return {info.name: info.callback.settings_command for info in app.registered_commands
+            if hasattr(info.callback, "settings_command")}
+
+
+__all__ = ["SettingsCommand", "flag_name", "registered_commands", "settings_command"]

@@ -18,12 +18,13 @@ from fsnet.services.settings_cli import (
     declaring_classes,
     describe_default,
     describe_range,
-    env_name,
     field_default,
     flag_name,
     help_panel,
+    registered_commands,
 )
 from fsnet.shared.files import write_atomic
+from fsnet.shared.settings import env_var
 
 PROJECT = Path(__file__).resolve().parents[1]
 REFERENCE = PROJECT / "docs" / "settings.md"
@@ -44,12 +45,12 @@ def command_section(name: str, command: SettingsCommand) -> list[str]:
     lines = [f"## `fsnet {name}`", "", (command.run.__doc__ or "").strip().splitlines()[0], "",
              "| flag | variable | default | range | group | meaning |", "|---|---|---|---|---|---|"]
     for field, info in command.flag_fields().items():
-        cells = [f"`{flag_name(field)}`", f"`{env_name(command.settings, field)}`",
+        cells = [f"`{flag_name(field)}`", f"`{env_var(command.settings, field)}`",
                  describe_default(field_default(info)), describe_range(info) or _one_of(info),
                  help_panel(command.settings, owners[field]), info.description]
         lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
     for field, info in command.env_only_fields().items():
-        lines.append(f"| (environment only) | `{env_name(command.settings, field)}` | "
+        lines.append(f"| (environment only) | `{env_var(command.settings, field)}` | "
                      f"{_cell(describe_default(field_default(info)))} | | | {_cell(info.description)} |")
     if command.fixed:
         lines += ["", "Set by the command: " + ", ".join(f"{k} = {v}" for k, v in command.fixed.items()) + "."]
@@ -67,15 +68,10 @@ def settings_reference(commands: dict[str, SettingsCommand]) -> str:
     return "\n".join(lines)
 
 
-def registered_commands() -> dict[str, SettingsCommand]:
-    from fsnet.services.cli import app
-
-    return {info.name: info.callback.settings_command for info in app.registered_commands
-            if hasattr(info.callback, "settings_command")}
-
-
 def main(argv: list[str]) -> None:
-    write_atomic(Path(argv[0]) if argv else REFERENCE, settings_reference(registered_commands()))
+    from fsnet.services.cli import app  # the composition root: imported when the page is written
+
+    write_atomic(Path(argv[0]) if argv else REFERENCE, settings_reference(registered_commands(app)))
 
 
 if __name__ == "__main__":

@@ -84,6 +84,11 @@ class UpSettings(FsnetSettings):
     def fsnet(self) -> list[str]:
         return [sys.executable, "-m", "fsnet.services"]
 
+    def resolution(self) -> list[str]:
+        """The render flags of the resolution, when one is set (the renderers' default otherwise)."""
+        return [*(["--width", str(self.width)] if self.width else []),
+                *(["--height", str(self.height)] if self.height else [])]
+
     def zenoh_client(self) -> list[str]:
         return ["--zenoh-mode", "client", "--zenoh-connect", self.zenoh_listen]
 
@@ -108,12 +113,11 @@ def child_commands(plan: UpSettings, target_steps: int) -> dict[str, list[str]]:
 
     fsnet = plan.fsnet()
     commands = {"router": [*fsnet, "router", "--zenoh-listen", plan.zenoh_listen]}
-    resolution = [*(["--width", str(plan.width)] if plan.width else []),
-                  *(["--height", str(plan.height)] if plan.height else [])]
     for i in range(plan.workers):
         # One master seed, a distinct worker index each: distinct frame streams by construction.
         commands[f"render-{i}"] = [*fsnet, "render", "--source", f"render-{i}", "--seed", str(plan.seed),
-                                   "--worker", str(i), "--fps", str(plan.fps), *resolution, *plan.zenoh_client()]
+                                   "--worker", str(i), "--fps", str(plan.fps), *plan.resolution(),
+                                   *plan.zenoh_client()]
     train = [*fsnet, "train", "--preset", plan.preset, "--out", str(plan.run_dir), "--subscribe", FRAMES_ALL,
              "--steps", str(target_steps), "--checkpoint-every", str(plan.checkpoint_every), "--resume",
              "--seed", str(plan.seed), "--torch-threads", "1", "--announce-grace-s", "2", *plan.zenoh_client()]
@@ -148,10 +152,9 @@ def seed_promoted(plan: UpSettings) -> None:
 def gate_data_command(plan: UpSettings) -> list[str]:
     """Renders the gate's validation set: test-split instances, a seed of its own (resumable, so a rerun of
     ``fsnet up`` reuses it)."""
-    resolution = [*(["--width", str(plan.width)] if plan.width else []),
-                  *(["--height", str(plan.height)] if plan.height else [])]
     return [*plan.fsnet(), "dataset", "--out", str(plan.gate_dir), "--split", "test", "--scenes",
-            str(plan.gate_scenes), "--frames-per-scene", "2", "--seed", str((plan.seed + 7919) % 2**32), *resolution]
+            str(plan.gate_scenes), "--frames-per-scene", "2", "--seed", str((plan.seed + 7919) % 2**32),
+            *plan.resolution()]
 
 
 def wait_for_port(endpoint: str, timeout_s: float) -> bool:

@@ -16,6 +16,11 @@ class FsnetSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="FSNET_", extra="forbid", frozen=True)
 
 
+def env_var(cls: type[BaseSettings], field: str) -> str:
+    """The environment variable of a field: the class's prefix (``FSNET_``, ``FSNET_UP_``) and its name."""
+    return f"{cls.model_config.get('env_prefix', '')}{field}".upper()
+
+
 class SettingsError(ValueError):
     """A bad setting, with a one-line message naming the setting, its value and the problem."""
 
@@ -39,7 +44,7 @@ def load_settings(cls: type[S], **overrides: Any) -> S:
                 continue
             field = str(err["loc"][0])
             if err["type"] == "missing":
-                lines.append(f"setting {field} (FSNET_{field.upper()}) is required")
+                lines.append(f"setting {field} ({env_var(cls, field)}) is required")
                 continue
-            lines.append(f"invalid setting {field} (FSNET_{field.upper()}) = {err.get('input')!r}: {msg}")
+            lines.append(f"invalid setting {field} ({env_var(cls, field)}) = {err.get('input')!r}: {msg}")
         raise SettingsError("; ".join(lines)) from None

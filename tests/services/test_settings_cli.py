@@ -11,12 +11,18 @@ from pydantic.fields import FieldInfo
 from typer.testing import CliRunner
 
 from fsnet.services.cli import app
-from fsnet.services.settings_cli import SettingsCommand, choices, cli_type, env_name, field_default, flag_name
+from fsnet.services.settings_cli import (
+    SettingsCommand,
+    choices,
+    cli_type,
+    field_default,
+    flag_name,
+    registered_commands,
+)
 from fsnet.shared.security import generate_keypair
+from fsnet.shared.settings import env_var
 
-COMMANDS: dict[str, SettingsCommand] = {
-    info.name: info.callback.settings_command for info in app.registered_commands
-    if hasattr(info.callback, "settings_command")}
+COMMANDS: dict[str, SettingsCommand] = registered_commands(app)
 
 #: Values for fields a generic value cannot satisfy (paths that must exist, keys, key expressions), as
 #: (flag/variable text, expected value), by field name or ``command.field``; a list of texts is a repeatable
@@ -125,7 +131,7 @@ def test_each_setting_reaches_the_command_by_flag_and_by_variable(command, name,
     else:
         args, env_text = [flag_name(name), text], text
     by_flag = _invoke(command, args, {}, monkeypatch)
-    by_variable = _invoke(command, [], {env_name(sc.settings, name): env_text}, monkeypatch)
+    by_variable = _invoke(command, [], {env_var(sc.settings, name): env_text}, monkeypatch)
     assert getattr(by_flag, name) == expected
     assert getattr(by_variable, name) == expected
     assert expected != field_default(info)  # the sample proves something
@@ -144,6 +150,11 @@ def test_a_bad_flag_and_a_bad_variable_give_the_same_error(clean_fsnet_env):
     assert by_flag.output.replace("'0'", "0") == by_variable.output.replace("'0'", "0")
 
 
+def test_an_error_names_the_commands_own_variable(clean_fsnet_env):
+    result = CliRunner().invoke(app, ["up"], env={"FSNET_UP_PORT": "0"})
+    assert result.exit_code == 2 and "invalid setting port (FSNET_UP_PORT) = '0'" in result.output
+
+
 def test_a_required_setting_given_neither_way_is_named(clean_fsnet_env):
     result = CliRunner().invoke(app, ["dataset"])
     assert result.exit_code == 2 and "setting out (FSNET_OUT) is required" in result.output
@@ -160,9 +171,9 @@ def test_help_names_every_flag_its_variable_and_its_default(command):
     sc, text = COMMANDS[command], _help(command)
     for name in sc.flag_fields():
         assert flag_name(name) in text, f"{command} --help lacks {flag_name(name)}"
-        assert env_name(sc.settings, name) in text, f"{command} --help lacks {env_name(sc.settings, name)}"
+        assert env_var(sc.settings, name) in text, f"{command} --help lacks {env_var(sc.settings, name)}"
     for name in sc.env_only_fields():
-        assert env_name(sc.settings, name) in text and flag_name(name) not in text
+        assert env_var(sc.settings, name) in text and flag_name(name) not in text
 
 
 def test_help_shows_defaults_and_ranges_from_the_model():

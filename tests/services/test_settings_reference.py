@@ -6,8 +6,10 @@ import difflib
 import math
 import re
 
-from fsnet.services.settings_cli import env_name
-from fsnet.services.settings_reference import REFERENCE, REGENERATE, main, registered_commands
+from fsnet.services.cli import app
+from fsnet.services.settings_cli import registered_commands
+from fsnet.services.settings_reference import REFERENCE, REGENERATE, main
+from fsnet.shared.settings import env_var
 
 
 def test_the_committed_reference_is_the_live_one(tmp_path):
@@ -22,11 +24,11 @@ def test_the_committed_reference_is_the_live_one(tmp_path):
 def test_the_reference_has_a_row_per_setting_and_no_checkout_path(tmp_path):
     main([str(tmp_path / "settings.md")])
     text = (tmp_path / "settings.md").read_text(encoding="utf-8")
-    for name, command in registered_commands().items():
+    for name, command in registered_commands(app).items():
         assert f"## `fsnet {name}`" in text
         for field in command.settings.model_fields:
             if field not in command.fixed:
-                assert f"`{env_name(command.settings, field)}`" in text
+                assert f"`{env_var(command.settings, field)}`" in text
     assert "| `--models-dir` | `FSNET_MODELS_DIR` | models/default |" in text
     assert "| `--steps` | `FSNET_UP_STEPS` |" in text  # fsnet up's own prefix
 

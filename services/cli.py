@@ -142,6 +142,14 @@ def experiment_data_size(budget: BudgetOpt = "small", train: TrainDirOpt = Path(
     _experiment("data-size", budget, train, None, test, out, boxes, devices, torch_threads)
 
 
+@experiment_app.command("recipe")
+def experiment_recipe(budget: BudgetOpt = "small", train: TrainDirOpt = Path("data/train"),
+                      test: TestDirOpt = Path("data/test"), out: ExpOutOpt = None, boxes: BoxesOpt = "gt",
+                      devices: DevicesOpt = None, torch_threads: ThreadsOpt = 1) -> None:
+    """The training recipe's changes (pooling, mask labels, predicted-mask heads, head rates, schedule, points)."""
+    _experiment("recipe", budget, train, None, test, out, boxes, devices, torch_threads)
+
+
 @app.callback()
 def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="debug logging")] = False) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,

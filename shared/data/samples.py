@@ -1,8 +1,10 @@
-"""Training samples from a rendered frame: box jitter -> crop -> fast point-wise relabelling.
+"""Training samples from a rendered frame: box jitter -> crop -> point-wise labels.
 
 Per annotated object: jitter its ground-truth 2D box (shared/data/box_jitter.py), crop the depth
-with the inference path (shared/data/crop.py ``crop_object``), and label every sampled point by
-the ground-truth 3D box (shared/data/relabel.py). The reconstruction target of the network is the
+with the inference path (shared/data/crop.py ``crop_object``), and label every sampled point object
+or background (shared/data/relabel.py): by the frame's instance mask at the point's pixel (exact), or,
+with ``point_labels="box"``, by the enlarged ground-truth 3D box (the paper's relabelling, for data
+whose masks are missing or not trusted; docs/data-pipeline.md measures how wrong it is). The reconstruction target of the network is the
 set of points labelled object (``points_cam_m[seg == 1]``; in the object frame
 ``R^T (p - t)``), recomputed after augmentation because augmentation moves them.
 
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -24,7 +27,7 @@ from fsnet.shared.categories import Category, category_index, is_symmetric
 from fsnet.shared.config import Config, bounded
 from fsnet.shared.data.box_jitter import BoxJitterConfig, jitter_bbox
 from fsnet.shared.data.crop import CropConfig, crop_object
-from fsnet.shared.data.relabel import box_labels
+from fsnet.shared.data.relabel import box_labels, mask_labels
 from fsnet.shared.data.skips import SkipReason
 from fsnet.shared.messages.frame import Frame, FrameMeta, ObjectAnnotation
 
@@ -36,17 +39,19 @@ class SampleConfig(Config):
     Attributes:
         crop: the crop, shared with inference (the preset sets ``crop.n_points``).
         jitter: the 2D box jitter.
-        relabel_margin_m: enlargement of the ground-truth 3D box for relabelling, metres; covers
+        point_labels: ``mask``: a point is object when its pixel is the object's in the instance mask;
+            ``box``: when it lies in the ground-truth 3D box enlarged by ``relabel_margin_m``.
+        relabel_margin_m: enlargement of the ground-truth 3D box for ``box`` labels, metres; covers
             depth noise up to about 2 mm (3 sigma) while keeping the ring of support plane it captures thin
             (measured trade-off in docs/data-pipeline.md).
         min_visible_pixels: objects with fewer visible mask pixels are skipped before cropping
             (Object-DeformNet drops instances under 64 valid depth pixels).
-        min_labelled_object_points: samples with fewer sampled points labelled object (by the
-            ground-truth box) are skipped (FS-Net skips samples with fewer than 10 segmented points).
+        min_labelled_object_points: samples with fewer sampled points labelled object are skipped (FS-Net skips samples with fewer than 10 segmented points).
     """
 
     crop: CropConfig = field(default_factory=CropConfig)
     jitter: BoxJitterConfig = field(default_factory=BoxJitterConfig)
+    point_labels: Literal["mask", "box"] = "mask"
     relabel_margin_m: float = bounded(0.006, ge=0)
     min_visible_pixels: int = bounded(64, ge=0)
     min_labelled_object_points: int = bounded(10, ge=1, former="min_object_points")
@@ -126,7 +131,8 @@ def object_sample(frame: Frame, annotation: ObjectAnnotation, config: SampleConf
     rotation = annotation.rotation_matrix()
     translation = np.asarray(annotation.translation_m, dtype=np.float64)
     size = np.asarray(annotation.size_m, dtype=np.float64)
-    seg = box_labels(crop.points_cam_m, rotation, translation, size, config.relabel_margin_m)
+    seg = (mask_labels(frame.mask, crop.pixels_vu, annotation.instance_id) if config.point_labels == "mask"
+           else box_labels(crop.points_cam_m, rotation, translation, size, config.relabel_margin_m))
     if seg.sum() < config.min_labelled_object_points:
         return SkipReason.FEW_OBJECT_POINTS
     # A mug without a handle-visibility label is taken as showing its handle (not symmetric).

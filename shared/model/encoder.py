@@ -140,13 +140,13 @@ class GCN3DEncoder(nn.Module):
     def forward(self, hierarchy: PointHierarchy, onehot: torch.Tensor, impl: Impl) -> PointFeatures:
         l0, l1, l2 = hierarchy.levels
         be = hierarchy.backend
-        p = self.config.pool_neighbours
+        p, with_self = self.config.pool_neighbours, self.config.pool_includes_self
         f0 = torch.relu(self.surface(l0, be, impl))
         f1 = self._bn_relu(self.bn1, self.conv1(l0, f0, be, impl))
-        pooled1 = pool_features(f1, l0, hierarchy.kept[0], p, impl)
+        pooled1 = pool_features(f1, l0, hierarchy.kept[0], p, with_self, be, impl)
         f2 = self._bn_relu(self.bn2, self.conv2(l1, pooled1, be, impl))
         f3 = self._bn_relu(self.bn3, self.conv3(l1, f2, be, impl))
-        pooled2 = pool_features(f3, l1, hierarchy.kept[1], p, impl)
+        pooled2 = pool_features(f3, l1, hierarchy.kept[1], p, with_self, be, impl)
         f4 = self.conv4(l2, pooled2, be, impl)
         return PointFeatures(maps=[f0, f1, f2, f3, f4], resolution=[0, 0, 1, 1, 2], up=hierarchy.up,
                              onehot=onehot, global_feature=f4.max(dim=1).values)

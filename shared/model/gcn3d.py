@@ -143,20 +143,33 @@ class GraphConv(nn.Module):
 
 
 def pool_features(features: torch.Tensor, level: GraphLevel, kept: torch.Tensor, pool_neighbours: int,
-                  impl: Impl) -> torch.Tensor:
-    """3DGC pooling: each kept point takes the channel-wise max over itself and its nearest points.
+                  include_self: bool, backend: Backend, impl: Impl) -> torch.Tensor:
+    """3DGC pooling: each kept point takes the channel-wise max over its nearest points.
+
+    The public code (gcn3d.py ``Pool_layer``) maxes over the ``pool_neighbours`` nearest points
+    *other than* the point itself, searched afresh at every pooling; ``include_self`` adds the point
+    (what this project did before the model format 2, shared/model/config.py).
 
     Args:
         features: (B, N_l, C) at level l.
         level: level l (its neighbour lists, nearest first).
         kept: (B, N_{l+1}) the points of level l kept.
         pool_neighbours: neighbours in the max besides the point itself.
+        include_self: also max over the point itself.
+        backend: kernel backend, for a level whose graph has fewer than ``pool_neighbours`` neighbours.
     Returns:
         (B, N_{l+1}, C).
     """
     B, N, _ = features.shape
-    self_index = torch.arange(N, device=features.device).view(1, N, 1).expand(B, N, 1)
-    window = torch.cat([self_index, level.nbr[..., :pool_neighbours]], dim=-1)  # (B, N, P + 1)
+    nbr = level.nbr
+    if nbr.shape[-1] < pool_neighbours:
+        # A coarse level's graph keeps min(k, N_l // 8) neighbours; pooling still searches its own.
+        nbr = knn_indices(level.points, level.points, min(pool_neighbours, N - 1), exclude_self=True,
+                          backend=backend)
+    window = nbr[..., :pool_neighbours]
+    if include_self:
+        self_index = torch.arange(N, device=features.device).view(1, N, 1).expand(B, N, 1)
+        window = torch.cat([self_index, window], dim=-1)  # (B, N, P + 1)
     if impl == "reference":
         # The public formulation: pool every point, then keep a subset.
         pooled = gather_points(features, window).max(dim=2).values

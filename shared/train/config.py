@@ -17,7 +17,9 @@ from fsnet.shared.data.samples import SampleConfig
 class OptimConfig(Config):
     """Adam with a step schedule, the paper's optimiser (FS-Net: lr 1e-3, divided by 4 every 10 epochs).
 
-    The learning rate at step s is ``lr * min(1, (s + 1) / warmup_steps) * lr_decay ** (s // lr_decay_every)``.
+    The learning rate at step s is ``lr * min(1, (s + 1) / warmup_steps) * lr_decay ** (s // lr_decay_every)``,
+    times ``rotation_lr_scale`` for the rotation head and ``residual_lr_scale`` for the residual network
+    (translation and size). The public FS-Net code scales them by 20 and 10.
     """
 
     lr: float = bounded(1e-3, gt=0)
@@ -27,6 +29,8 @@ class OptimConfig(Config):
     lr_decay_every: int = bounded(10_000, ge=1)
     warmup_steps: int = bounded(100, ge=0)
     grad_clip_norm: float = bounded(5.0, ge=0)  # 0 disables clipping
+    rotation_lr_scale: float = bounded(1.0, gt=0)
+    residual_lr_scale: float = bounded(1.0, gt=0)
 
     def lr_at(self, step: int) -> float:
         warm = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps > 0 else 1.0
@@ -42,6 +46,9 @@ class TrainConfig(Config):
     seed: int = 0
     device: str = "auto"
     bf16: bool = False  # bf16 autocast on CUDA; ignored on the CPU
+    # The pose heads see the ground-truth object points for this many first steps, then the points the
+    # segmentation head marks, as at test time (0: from the start, as the public code does).
+    teacher_mask_steps: int = bounded(0, ge=0)
     checkpoint_every: int = bounded(500, ge=1)
     keep_last: int = bounded(3, ge=1)
     log_every: int = bounded(10, ge=1)

@@ -39,6 +39,7 @@ from fsnet.shared.train.checkpoint import (
 from fsnet.shared.train.config import TrainConfig
 from fsnet.shared.train.distributed import DistInfo
 from fsnet.shared.train.metrics import METRICS_CSV, MetricsLog, plot_losses
+from fsnet.shared.train.optimizer import build_optimizer, set_learning_rate
 from fsnet.shared.train.sources import BatchSource
 from fsnet.shared.train.validation import Validator
 
@@ -97,8 +98,7 @@ class Trainer:
         self.augmenter = BatchAugmenter(config.augment)
 
         self.model = model_config.setup().to(self.device)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.optim.lr, betas=config.optim.betas,
-                                          weight_decay=config.optim.weight_decay)
+        self.optimizer = build_optimizer(self.model, config.optim)
         self.step = 0
         self.last_checkpoint: SavedCheckpoint | None = None
         self.checkpoint_failures = 0
@@ -152,8 +152,7 @@ class Trainer:
         loss_value = math.nan
         while self.step < cfg.steps and not stop.is_set():
             lr = cfg.optim.lr_at(self.step)
-            for group in self.optimizer.param_groups:
-                group["lr"] = lr
+            set_learning_rate(self.optimizer, lr)
             batch = self.source.next_batch(cfg.batch_size, np.random.default_rng([cfg.seed, self.dist.rank, self.step]))
             batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
             self.augment_gen.manual_seed((cfg.seed * 1_000_003 + self.dist.rank) * 1_000_003 + self.step)
@@ -189,8 +188,10 @@ class Trainer:
         autocast = (torch.autocast("cuda", dtype=torch.bfloat16)
                     if self.config.bf16 and self.device.type == "cuda" else contextlib.nullcontext())
         with autocast:
-            # Teacher forcing: the pose heads see the ground-truth object points during training.
-            out = self.ddp(batch["points"], batch["category"], object_mask=batch["seg"])
+            # Teacher forcing for the first steps: the pose heads see the ground-truth object points;
+            # then the segmentation head's, as at test time (object_mask=None).
+            teacher = self.step < self.config.teacher_mask_steps
+            out = self.ddp(batch["points"], batch["category"], object_mask=batch["seg"] if teacher else None)
             losses = self.model.loss(out, batch)
         self.optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()

@@ -121,7 +121,7 @@ def test_augmentation_is_deterministic_per_seed_and_jitter_is_bounded():
 
 def test_augmenting_collated_training_samples():
     camera = Intrinsics(fx=295.5, fy=295.08, cx=161.26, cy=122.06, width=320, height=240)
-    config = SampleConfig()
+    config = SampleConfig(point_labels="box")
     samples = [s for seed in range(2) for s in samples_from_frame(
         table_scene(camera, np.random.default_rng(seed), n_objects=4), config, np.random.default_rng(seed))]
     batch = collate(samples)

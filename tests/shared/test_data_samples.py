@@ -30,6 +30,7 @@ from fsnet.shared.messages.frame import make_frame
 # Half the REAL275 camera: the same field of view at a quarter of the pixels (faster tests).
 CAMERA = Intrinsics(fx=295.5, fy=295.08, cx=161.26, cy=122.06, width=320, height=240)
 CONFIG = SampleConfig()
+BOX_LABELS = SampleConfig(point_labels="box")
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +61,7 @@ def test_relabelling_agrees_with_the_mask_and_errs_only_within_the_margin(frames
     rng = np.random.default_rng(0)
     agree = total = missed = 0
     for frame in frames:
-        for sample in samples_from_frame(frame, CONFIG, rng):
+        for sample in samples_from_frame(frame, BOX_LABELS, rng):
             by_mask = mask_labels(frame.mask, sample.pixels_vu, sample.instance_id)
             agree += int((by_mask == sample.seg).sum())
             total += len(by_mask)
@@ -79,11 +80,24 @@ def test_relabelling_agrees_with_the_mask_and_errs_only_within_the_margin(frames
 def test_relabelling_marks_the_background_a_jittered_box_adds(frames):
     frame = frames[0]
     annotation = frame.meta.objects[0]
-    grown = SampleConfig(jitter=BoxJitterConfig(shift_fraction=0.0, scale_range=(1.5, 1.5)))
+    grown = SampleConfig(point_labels="box", jitter=BoxJitterConfig(shift_fraction=0.0, scale_range=(1.5, 1.5)))
     sample = object_sample(frame, annotation, grown, np.random.default_rng(0))
     by_mask = mask_labels(frame.mask, sample.pixels_vu, annotation.instance_id)
     assert (by_mask == 0).sum() > 0.2 * len(by_mask)  # the larger box adds plenty of background
     assert ((by_mask == 0) & (sample.seg == 0)).sum() > 0.9 * (by_mask == 0).sum()
+
+
+def test_samples_are_labelled_by_the_instance_mask_by_default(frames):
+    n_samples = differ = 0
+    for frame in frames:
+        by_mask = samples_from_frame(frame, CONFIG, np.random.default_rng(1))
+        by_box = samples_from_frame(frame, BOX_LABELS, np.random.default_rng(1))
+        for mask_sample, box_sample in zip(by_mask, by_box, strict=True):
+            truth = mask_labels(frame.mask, mask_sample.pixels_vu, mask_sample.instance_id)
+            np.testing.assert_array_equal(mask_sample.seg, truth)
+            differ += int((box_sample.seg != truth).sum())  # same draws, so the same points
+            n_samples += 1
+    assert n_samples >= 8 and differ > 0  # the label sources differ here, so the default is the mask's
 
 
 def test_box_labels_match_an_explicit_point_in_box_check():

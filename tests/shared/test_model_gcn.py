@@ -108,18 +108,45 @@ def _pool_draws(batch: int, n_points: int, seed: int) -> tuple[torch.Tensor, ...
     return random_draws(batch, n_points, 4, "cpu", torch.Generator().manual_seed(seed)).pool
 
 
-def test_pooling_fast_matches_reference():
+def _pooled_reference(points: torch.Tensor, features: torch.Tensor, kept: torch.Tensor, neighbours: int,
+                      include_self: bool) -> torch.Tensor:
+    """Pooling as the public gcn3d.py ``Pool_layer`` does it, one point at a time: the max over the
+    ``neighbours`` nearest *other* points (by brute-force distances), then the kept subset."""
+    out = torch.empty(kept.shape[0], kept.shape[1], features.shape[-1], dtype=features.dtype)
+    for b in range(kept.shape[0]):
+        for row, i in enumerate(kept[b].tolist()):
+            d = (points[b] - points[b, i]).square().sum(-1)
+            d[i] = float("inf")
+            window = d.argsort()[:neighbours]
+            if include_self:
+                window = torch.cat([torch.tensor([i]), window])
+            out[b, row] = features[b, window].max(0).values
+    return out
+
+
+@pytest.mark.parametrize("include_self", [False, True])
+def test_pooling_matches_the_public_codes_rule(include_self):
     g = torch.Generator().manual_seed(2)
     points = torch.randn(2, 64, 3, generator=g, dtype=torch.float64)
     h = build_hierarchy(points, 10, 4, "torch", _pool_draws(2, 64, 3))
     feats = torch.randn(2, 64, 8, generator=g, dtype=torch.float64)
-    fast = pool_features(feats, h.levels[0], h.kept[0], 4, "fast")
-    ref = pool_features(feats, h.levels[0], h.kept[0], 4, "reference")
+    fast = pool_features(feats, h.levels[0], h.kept[0], 4, include_self, "torch", "fast")
+    ref = pool_features(feats, h.levels[0], h.kept[0], 4, include_self, "torch", "reference")
     assert torch.equal(fast, ref)
-    # Each pooled value is the max over the point itself and its 4 nearest neighbours.
-    i = h.kept[0][0, 0]
-    window = torch.cat([i.view(1), h.levels[0].nbr[0, i, :4]])
-    assert torch.equal(fast[0, 0], feats[0, window].max(0).values)
+    assert torch.equal(fast, _pooled_reference(points, feats, h.kept[0], 4, include_self))
+
+
+def test_pooling_searches_its_own_neighbours_on_a_sparse_level():
+    # 64 points pooled by 4: the second level has 16 points and k = min(10, 16 // 8) = 2 graph
+    # neighbours, but pooling still maxes over 4 (the public code searches them at every pooling).
+    g = torch.Generator().manual_seed(5)
+    points = torch.randn(2, 64, 3, generator=g, dtype=torch.float64)
+    h = build_hierarchy(points, 10, 4, "torch", _pool_draws(2, 64, 1))
+    level = h.levels[1]
+    assert level.nbr.shape[-1] == 2
+    feats = torch.randn(2, 16, 8, generator=g, dtype=torch.float64)
+    pooled = pool_features(feats, level, h.kept[1], 4, False, "torch", "fast")
+    assert torch.equal(pooled, _pooled_reference(level.points, feats, h.kept[1], 4, False))
 
 
 def test_hierarchy_levels_subsets_and_upsampling():

@@ -8,13 +8,14 @@ device), and writes ``results.md`` (tables in the paper's layout), a PNG plot an
 - :mod:`fsnet.tools.experiments.fvr_search`: the FVR length / angle search (validation selects, test reports).
 - :mod:`fsnet.tools.experiments.ablation`: DEF, OPR, residual network, 3DGC vs PointNet ("Ablation studies").
 - :mod:`fsnet.tools.experiments.data_size`: accuracy vs training-set share, with and without DEF.
+- :mod:`fsnet.tools.experiments.recipe`: the training recipe's changes, each alone and together (issue 14).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from fsnet.tools.experiments import ablation, data_size, fvr_search, rotations
+from fsnet.tools.experiments import ablation, data_size, fvr_search, recipe, rotations
 from fsnet.tools.experiments.config import Budget, DataPaths, ExperimentSettings, RunSpec
 from fsnet.tools.experiments.report import ExperimentReport
 from fsnet.tools.experiments.runner import ExperimentInterrupted, RunResult, SpecMismatchError, run_specs
@@ -25,6 +26,7 @@ EXPERIMENTS: dict[str, tuple[dict[str, Budget], Callable[..., ExperimentReport]]
     fvr_search.EXPERIMENT: (fvr_search.BUDGETS, fvr_search.run_fvr_search),
     ablation.EXPERIMENT: (ablation.BUDGETS, ablation.run_ablation),
     data_size.EXPERIMENT: (data_size.BUDGETS, data_size.run_data_size),
+    recipe.EXPERIMENT: (recipe.BUDGETS, recipe.run_recipe),
 }
 
 

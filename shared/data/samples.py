@@ -4,9 +4,9 @@ Per annotated object: jitter its ground-truth 2D box (shared/data/box_jitter.py)
 with the inference path (shared/data/crop.py ``crop_object``), and label every sampled point object
 or background (shared/data/relabel.py): by the frame's instance mask at the point's pixel (exact), or,
 with ``point_labels="box"``, by the enlarged ground-truth 3D box (the paper's relabelling, for data
-whose masks are missing or not trusted; docs/data-pipeline.md measures how wrong it is). The reconstruction target of the network is the
-set of points labelled object (``points_cam_m[seg == 1]``; in the object frame
-``R^T (p - t)``), recomputed after augmentation because augmentation moves them.
+whose masks are missing or not trusted; docs/data-pipeline.md measures how wrong it is). The
+reconstruction target of the network is the set of points labelled object (``points_cam_m[seg == 1]``;
+in the object frame ``R^T (p - t)``), recomputed after augmentation because augmentation moves them.
 
 CONVENTIONS
 - Camera frame OpenCV, metres; poses ``R_cam_from_obj``, ``t`` (the box centre); ``size_m`` the
@@ -46,7 +46,8 @@ class SampleConfig(Config):
             (measured trade-off in docs/data-pipeline.md).
         min_visible_pixels: objects with fewer visible mask pixels are skipped before cropping
             (Object-DeformNet drops instances under 64 valid depth pixels).
-        min_labelled_object_points: samples with fewer sampled points labelled object are skipped (FS-Net skips samples with fewer than 10 segmented points).
+        min_labelled_object_points: samples with fewer sampled points labelled object are skipped
+            (FS-Net skips samples with fewer than 10 segmented points).
     """
 
     crop: CropConfig = field(default_factory=CropConfig)

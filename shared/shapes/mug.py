@@ -24,6 +24,8 @@ from fsnet.shared.shapes.vessel import VesselParams, VesselProfile, vessel_profi
 SEGMENTS = 48
 HANDLE_SIDES = 12
 HANDLE_POINTS = 25
+#: Points on each wall curve of the body's profile.
+WALL_POINTS = 12
 #: Clearance (metres) between a sunk handle end and either face of the wall.
 _WALL_CLEARANCE_M = 3e-4
 
@@ -60,31 +62,82 @@ class MugParams:
     handle: HandleParams
 
 
+#: Body styles: share, widest outer radius, wall height (foot excluded), flare (rim radius over bottom
+#: radius, minus one), wall thickness, foot-ring probability (metres). Sources: docs/shapes.md.
+BODY_STYLES: dict[str, dict] = {
+    "standard": dict(share=0.42, radius=(0.038, 0.0445), height=(0.082, 0.1), flare=(-0.08, 0.08),
+                     wall=(0.0035, 0.0065), foot=0.25),
+    "tall": dict(share=0.22, radius=(0.041, 0.047), height=(0.1, 0.12), flare=(-0.06, 0.1),
+                 wall=(0.0035, 0.0065), foot=0.25),
+    "tapered": dict(share=0.14, radius=(0.042, 0.05), height=(0.09, 0.13), flare=(0.15, 0.35),
+                    wall=(0.0035, 0.006), foot=0.2),
+    "belly": dict(share=0.12, radius=(0.04, 0.05), height=(0.075, 0.105), flare=(-0.25, -0.1),
+                  wall=(0.0035, 0.0065), foot=0.3),
+    "espresso": dict(share=0.1, radius=(0.028, 0.034), height=(0.05, 0.064), flare=(-0.05, 0.15),
+                     wall=(0.004, 0.0065), foot=0.7),
+}
+
+#: Handle styles: share (espresso cups always take "finger"), attachments as fractions of the wall
+#: height, reach, squareness, skew, half thickness in the handle plane (metres).
+HANDLE_STYLES: dict[str, dict] = {
+    "round": dict(share=0.22, top=(0.72, 0.86), bottom=(0.18, 0.35), reach=(0.02, 0.032), square=(2.0, 2.5),
+                  skew=(-0.1, 0.1), half_width=(0.004, 0.006)),
+    "d": dict(share=0.3, top=(0.72, 0.86), bottom=(0.18, 0.4), reach=(0.018, 0.035), square=(3.0, 4.0),
+              skew=(-0.15, 0.3), half_width=(0.004, 0.0065)),
+    "square": dict(share=0.16, top=(0.72, 0.86), bottom=(0.2, 0.4), reach=(0.02, 0.03), square=(4.5, 6.0),
+                   skew=(-0.1, 0.15), half_width=(0.004, 0.006)),
+    "ear": dict(share=0.14, top=(0.8, 0.9), bottom=(0.45, 0.6), reach=(0.018, 0.028), square=(2.5, 4.0),
+                skew=(0.25, 0.45), half_width=(0.0035, 0.0055)),
+    "large": dict(share=0.18, top=(0.8, 0.9), bottom=(0.1, 0.25), reach=(0.035, 0.048), square=(2.5, 4.0),
+                  skew=(-0.1, 0.2), half_width=(0.006, 0.008)),
+    "finger": dict(share=0.0, top=(0.7, 0.85), bottom=(0.35, 0.5), reach=(0.012, 0.018), square=(2.0, 3.5),
+                   skew=(-0.1, 0.2), half_width=(0.0025, 0.0035)),
+}
+
+
+def _pick(rng: np.random.Generator, styles: dict[str, dict]) -> str:
+    names = tuple(styles)
+    shares = np.array([styles[n]["share"] for n in names])
+    return names[int(rng.choice(len(names), p=shares / shares.sum()))]
+
+
 def sample_mug_params(rng: np.random.Generator) -> MugParams:
-    """Draw a mug: 7-11.5 cm across, 6-13 cm tall, straight to tapered walls, C/D/square handles."""
-    widest_radius = rng.uniform(0.035, 0.0575)
-    height = float(np.clip(2.0 * widest_radius * rng.uniform(0.7, 1.35), 0.06, 0.13))
-    wall = rng.uniform(0.0035, 0.007)
-    flare = rng.uniform(-0.15, 0.2)
+    """Draw a mug: a body style (BODY_STYLES), an optional foot ring, a handle style (HANDLE_STYLES)."""
+    style = BODY_STYLES[_pick(rng, BODY_STYLES)]
+    widest_radius = rng.uniform(*style["radius"])
+    height = rng.uniform(*style["height"])
+    wall = rng.uniform(*style["wall"])
+    flare = rng.uniform(*style["flare"])
+    has_foot = rng.random() < style["foot"]
+    core_radius = widest_radius / max(1.0 + flare, 1.0)
+    # A foot ring sits under a wide flat base, inside the bottom's edge.
+    base_fraction = rng.uniform(0.55, 0.75) if has_foot else rng.uniform(0.0, 0.4)
+    foot_width = rng.uniform(0.003, 0.007)
     body = VesselParams(
         # A mug that narrows upward (flare < 0) is widest at the bottom.
         rim_radius_m=widest_radius * min(1.0 + flare, 1.0),
         wall_height_m=height,
-        base_fraction=rng.uniform(0.0, 0.4),
+        base_fraction=base_fraction,
         exponent=rng.uniform(3.5, 10.0),
         flare=flare,
         flare_power=1.0,
         wall_m=wall,
         bottom_m=wall * rng.uniform(1.2, 2.0),
         rim="round" if rng.random() < 0.6 else "flat",
+        foot_height_m=rng.uniform(0.002, 0.005) if has_foot else 0.0,
+        foot_outer_radius_m=core_radius * base_fraction * rng.uniform(0.9, 1.0) if has_foot else 0.0,
+        foot_width_m=foot_width if has_foot else 0.0,
     )
-    half_width = rng.uniform(0.004, 0.0065)
+    kind = "finger" if style is BODY_STYLES["espresso"] else _pick(rng, HANDLE_STYLES)
+    h = HANDLE_STYLES[kind]
+    half_width = rng.uniform(*h["half_width"])
+    lift = body.foot_height_m
     handle = HandleParams(
-        top_m=height * rng.uniform(0.72, 0.86),
-        bottom_m=height * rng.uniform(0.18, 0.4),
-        reach_m=rng.uniform(0.018, 0.035),
-        squareness=rng.uniform(2.0, 5.0),
-        skew=rng.uniform(-0.25, 0.3),
+        top_m=lift + height * rng.uniform(*h["top"]),
+        bottom_m=lift + height * rng.uniform(*h["bottom"]),
+        reach_m=rng.uniform(*h["reach"]),
+        squareness=rng.uniform(*h["square"]),
+        skew=rng.uniform(*h["skew"]),
         half_width_m=half_width,
         half_depth_m=half_width * rng.uniform(1.0, 1.9),
         roundness=rng.uniform(2.0, 3.5),
@@ -94,7 +147,7 @@ def sample_mug_params(rng: np.random.Generator) -> MugParams:
 
 def mug_parts(p: MugParams) -> tuple[list[Part], list[Part]]:
     """The body part and the handle part of the mug (handle second, for ``handle_faces``)."""
-    profile = vessel_profile(p.body)
+    profile = vessel_profile(p.body, WALL_POINTS)
     body = revolve_profile(profile.profile_ry, SEGMENTS)
     return [body], [handle_part(p.handle, profile)]
 

@@ -11,6 +11,7 @@ CONVENTIONS
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -77,25 +78,78 @@ def extrude_convex(polygon: np.ndarray, start_m: float, end_m: float, axis: Lite
     """
     if end_m <= start_m:
         raise ValueError(f"extrusion needs end_m > start_m, got {start_m} .. {end_m}")
-    poly = np.asarray(polygon, dtype=np.float64)
-    m = len(poly)
-    centre = poly.mean(axis=0)
-    ring = np.concatenate([poly, centre[None]])
-    local = np.concatenate([np.column_stack([ring, np.full(m + 1, start_m)]),
-                            np.column_stack([ring, np.full(m + 1, end_m)])])
-    k = np.arange(m)
-    k_next = (k + 1) % m
-    bottom, top = k, k + m + 1
-    bottom_next, top_next = k_next, k_next + m + 1
+    return loft_convex([polygon, polygon], [start_m, end_m], axis)
+
+
+def loft_convex(sections: Sequence[np.ndarray], stations_m: Sequence[float], axis: Literal["x", "y", "z"]) -> Part:
+    """A closed solid through K >= 2 cross-sections at increasing stations along ``axis``.
+
+    Every section is an (M, 2) polygon with the same M, counter-clockwise in the cyclic frame of
+    ``axis`` and star-shaped about its mean point (convex is enough); point k of one section is
+    joined to point k of the next, so the sections should be alike (rounded rectangles of one
+    ``arc_points``, say). The end caps are fans around the mean points of the first and last section.
+    """
+    polys = [np.asarray(p, dtype=np.float64) for p in sections]
+    stations = np.asarray(stations_m, dtype=np.float64)
+    m = len(polys[0])
+    if len(polys) < 2 or len(polys) != len(stations) or any(p.shape != (m, 2) for p in polys):
+        raise ValueError("a loft needs K >= 2 sections of the same (M, 2) shape, one per station")
+    if np.any(np.diff(stations) <= 0.0):
+        raise ValueError(f"loft stations must increase strictly, got {stations}")
+    k_count = len(polys)
+    rings = np.concatenate([np.column_stack([p, np.full(m, c)]) for p, c in zip(polys, stations, strict=True)])
+    centres = np.array([[*polys[0].mean(axis=0), stations[0]], [*polys[-1].mean(axis=0), stations[-1]]])
+    local = np.concatenate([rings, centres])
+    j = np.arange(m)
+    j_next = (j + 1) % m
+    faces = []
+    for k in range(k_count - 1):
+        a, a_next = k * m + j, k * m + j_next
+        faces += [np.stack([a, a_next, a_next + m], axis=1), np.stack([a, a_next + m, a + m], axis=1)]
+    last = (k_count - 1) * m
+    faces += [np.stack([np.full(m, k_count * m), j_next, j], axis=1),
+              np.stack([np.full(m, k_count * m + 1), last + j, last + j_next], axis=1)]
+    vertices = np.empty_like(local)
+    vertices[:, list(_CYCLIC_AXES[axis])] = local
+    return Part(vertices, np.concatenate(faces).astype(np.int64))
+
+
+def frame_prism(outer: np.ndarray, inner: np.ndarray, start_m: float, end_m: float,
+                axis: Literal["x", "y", "z"]) -> Part:
+    """A closed ring (a picture frame) between two CCW polygons, from ``start_m`` to ``end_m`` along ``axis``.
+
+    ``outer`` and ``inner`` are (M, 2) with the same M, point k of one facing point k of the other
+    (rounded rectangles of one ``arc_points``), ``inner`` strictly inside ``outer``. The result is one
+    watertight solid with a hole through it: a bezel round a display, a deck round a keyboard.
+    """
+    if end_m <= start_m:
+        raise ValueError(f"a frame needs end_m > start_m, got {start_m} .. {end_m}")
+    out_p, in_p = np.asarray(outer, dtype=np.float64), np.asarray(inner, dtype=np.float64)
+    m = len(out_p)
+    if out_p.shape != (m, 2) or in_p.shape != (m, 2):
+        raise ValueError("a frame needs outer and inner polygons of the same (M, 2) shape")
+    local = np.concatenate([np.column_stack([poly, np.full(m, c)])
+                            for poly in (out_p, in_p) for c in (start_m, end_m)])
+    j = np.arange(m)
+    j_next = (j + 1) % m
+    ob, ot, ib, it = j, j + m, j + 2 * m, j + 3 * m
+    ob_n, ot_n, ib_n, it_n = j_next, j_next + m, j_next + 2 * m, j_next + 3 * m
     faces = np.concatenate([
-        np.stack([bottom, bottom_next, top_next], axis=1),
-        np.stack([bottom, top_next, top], axis=1),
-        np.stack([np.full(m, m), bottom_next, bottom], axis=1),
-        np.stack([np.full(m, 2 * m + 1), top, top_next], axis=1),
+        np.stack([ob, ob_n, ot_n], axis=1), np.stack([ob, ot_n, ot], axis=1),  # outer wall, outward
+        np.stack([ib, it_n, ib_n], axis=1), np.stack([ib, it, it_n], axis=1),  # inner wall, into the hole
+        np.stack([ot, ot_n, it_n], axis=1), np.stack([ot, it_n, it], axis=1),  # end face, toward +axis
+        np.stack([ob, ib_n, ob_n], axis=1), np.stack([ob, ib, ib_n], axis=1),  # start face, toward -axis
     ])
     vertices = np.empty_like(local)
     vertices[:, list(_CYCLIC_AXES[axis])] = local
     return Part(vertices, faces.astype(np.int64))
+
+
+def rounded_rectangle(width_m: float, height_m: float, radius_m: float, center: tuple[float, float] = (0.0, 0.0),
+                      arc_points: int = 5) -> np.ndarray:
+    """(4 arc_points, 2) CCW rounded rectangle; the same point count for every size (for lofts and frames)."""
+    radius = float(np.clip(radius_m, 1e-5, 0.45 * min(width_m, height_m)))
+    return rounded_polygon(rectangle(width_m, height_m, center), radius, arc_points)
 
 
 def sweep_tube(centerline_xy: np.ndarray, half_width_m: float, half_depth_m: float, sides: int,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from fsnet.shared.categories import CATEGORIES, mean_size_m
+from fsnet.shared.categories import CATEGORIES, category_index, mean_size_m
 from fsnet.shared.shapes import (
     ShapeSource,
     UserMeshError,
@@ -21,19 +21,22 @@ from fsnet.shared.shapes import (
 from fsnet.shared.shapes.bottle import bottle_profile, sample_bottle_params
 from fsnet.shared.shapes.bowl import sample_bowl_params
 from fsnet.shared.shapes.can import can_profile, sample_can_params
+from fsnet.shared.shapes.laptop import named_laptop_parts, sample_laptop_params
 from fsnet.shared.shapes.mug import sample_mug_params
 from fsnet.shared.shapes.vessel import vessel_profile
 
 SEEDS = range(40)
 
-#: Extents (x, y, z) of real objects of each category, metres: a wide band around what shops sell.
+#: Extents (x, y, z) of real objects of each category, metres: a wide band around what shops sell
+#: (docs/shapes.md gives the products): a closed laptop is 1-4 cm tall, one opened to 150 deg nearly
+#: twice its depth long; an espresso cup is 5-6.5 cm across and tall.
 REALISTIC_SIZE_M = {
     "bottle": ((0.04, 0.12, 0.04), (0.13, 0.36, 0.13)),
     "bowl": ((0.08, 0.025, 0.08), (0.27, 0.17, 0.27)),
     "camera": ((0.07, 0.045, 0.035), (0.18, 0.16, 0.26)),
     "can": ((0.045, 0.045, 0.045), (0.115, 0.22, 0.115)),
-    "laptop": ((0.25, 0.10, 0.15), (0.42, 0.36, 0.52)),
-    "mug": ((0.08, 0.055, 0.065), (0.19, 0.14, 0.125)),
+    "laptop": ((0.25, 0.01, 0.15), (0.42, 0.36, 0.58)),
+    "mug": ((0.065, 0.045, 0.05), (0.19, 0.14, 0.125)),
 }
 
 
@@ -248,26 +251,96 @@ def test_other_categories_have_no_handle_faces() -> None:
 # --- laptop ------------------------------------------------------------------------------------
 
 
-def test_laptop_base_at_the_bottom_hinge_at_the_back_and_lid_opened() -> None:
-    angles = []
-    for s in shapes_of("laptop"):
-        v = s.mesh.vertices
-        bottom = v[v[:, 1] < v[:, 1].min() + 1e-9]
-        # The base's underside spans the whole width and most of the depth at the very bottom.
-        assert np.ptp(bottom[:, 0]) > 0.98 * s.size_m[0] and np.ptp(bottom[:, 2]) > 0.4 * s.size_m[2]
-        base_centre_z = (bottom[:, 2].min() + bottom[:, 2].max()) / 2.0
-        lid = v[v[:, 1] > v[:, 1].min() + 0.05]
-        assert lid[:, 2].max() < base_centre_z, s.mesh_id  # the lid rises from the back (-Z) half
-        front = v[v[:, 2] > v[:, 2].max() - 0.003]
-        assert front[:, 1].max() < v[:, 1].min() + 0.03, s.mesh_id  # the +Z extreme is the base's front edge
-        # Opening angle from the lid's principal direction in the (z, y) plane.
+def _family_parts(category: str, seed: int, sample, build) -> dict[str, np.ndarray]:
+    """The named parts' vertices of procedural instance ``seed``, moved as make_procedural_shape moves them.
+
+    Also checks that the shape really is those parts concatenated (the same vertices, re-centred).
+    """
+    parts = build(sample(np.random.default_rng([category_index(category), seed])))
+    stacked = np.concatenate([q.vertices for q in parts.values()])
+    centre = (stacked.min(axis=0) + stacked.max(axis=0)) / 2.0
+    mesh_vertices = shape(category, seed).mesh.vertices
+    np.testing.assert_allclose(mesh_vertices[: len(stacked)], stacked - centre, atol=1e-12)
+    return {name: q.vertices - centre for name, q in parts.items()}
+
+
+LAPTOP_SEEDS = range(0, 120, 2)
+LID = ("lid_shell", "bezel", "display")
+
+
+def _laptop(seed: int):
+    p = sample_laptop_params(np.random.default_rng([category_index("laptop"), seed]))
+    return p, _family_parts("laptop", seed, sample_laptop_params, named_laptop_parts)
+
+
+def test_laptop_base_at_the_bottom_hinge_at_the_back_and_lid_at_its_angle() -> None:
+    for seed in LAPTOP_SEEDS:
+        p, parts = _laptop(seed)
+        s = shape("laptop", seed)
+        v, base = s.mesh.vertices, parts["base"]
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        # The base's underside is the bottom of the box and spans (nearly) its whole width and depth.
+        assert base[:, 1].min() == lo[1], s.mesh_id
+        bottom = base[base[:, 1] < lo[1] + 1e-9]
+        assert np.ptp(bottom[:, 0]) > 0.98 * p.width_m and np.ptp(bottom[:, 2]) > 0.97 * p.depth_m, s.mesh_id
+        # The +Z extreme is the base's front edge, for every angle (a closed lid ends flush or behind it).
+        assert base[:, 2].max() == pytest.approx(hi[2], abs=1e-12), s.mesh_id
+        lid = np.concatenate([parts[n] for n in LID])
+        assert lid[:, 1].min() > lo[1] + 0.001, s.mesh_id  # the lid never reaches under the base
+        # The hinge: the lid's nearest point to the base's back top edge (parallel to X) is at the lid's root.
+        back_z, back_y = base[:, 2].min(), base[:, 1].max()
+        dist = np.hypot(lid[:, 2] - back_z, lid[:, 1] - back_y)
+        assert dist.min() < p.lid_thickness_m + 0.003, s.mesh_id
+        assert dist.max() > 0.95 * p.lid_length_m, s.mesh_id
+        # The lid's long direction, from the hinge toward the far edge, gives the opening angle.
         zy = lid[:, [2, 1]] - lid[:, [2, 1]].mean(axis=0)
-        direction = np.linalg.svd(zy, full_matrices=False)[2][0]
-        direction *= np.sign(direction[1])
-        angles.append(np.degrees(np.arctan2(direction[1], direction[0])))
-    angles = np.array(angles)
-    assert np.all((angles > 68.0) & (angles < 132.0)), angles
-    assert np.ptp(angles) > 30.0, angles
+        u = np.linalg.svd(zy, full_matrices=False)[2][0]
+        far = lid[np.argmax(dist)][[2, 1]] - lid[np.argmin(dist)][[2, 1]]
+        u *= np.sign(u @ far)
+        angle = np.degrees(np.arctan2(u[1], u[0]) + p.slope_rad)
+        assert angle == pytest.approx(np.degrees(p.opening_rad), abs=1.5), s.mesh_id
+        # The display faces away from the shell (toward the user), recessed behind the bezel's face.
+        n = np.array([u[1], -u[0]])  # (z, y) normal of the inner face
+        toward = {name: parts[name][:, [2, 1]] @ n for name in LID}
+        assert toward["display"].mean() > toward["lid_shell"].mean(), s.mesh_id
+        assert toward["display"].max() < toward["bezel"].max() - 1e-4, s.mesh_id
+        if np.degrees(p.opening_rad) >= 70.0:
+            assert lid[:, 2].max() < (lo[2] + hi[2]) / 2.0, s.mesh_id  # rises from the back (-Z) half
+
+
+def test_laptop_angles_thicknesses_and_rounded_plan() -> None:
+    params = [sample_laptop_params(np.random.default_rng([category_index("laptop"), instance_seed("train", i)]))
+              for i in range(500)]
+    angles = np.degrees([p.opening_rad for p in params])
+    assert angles.min() == 0.0 and angles.max() <= 150.0
+    closed, ajar, wide = np.mean(angles == 0.0), np.mean((angles > 0) & (angles < 45)), np.mean(angles > 135)
+    normal = np.mean((angles >= 70) & (angles <= 135))
+    assert 0.06 < closed < 0.2 and 0.06 < ajar < 0.2 and 0.04 < wide < 0.17 and 0.5 < normal < 0.7
+    for p in params:
+        assert 0.008 <= p.back_thickness_m <= 0.025 and p.front_thickness_m <= p.back_thickness_m
+        assert 0.004 <= p.lid_thickness_m <= 0.01 and 0.28 <= p.width_m <= 0.40
+    for seed in LAPTOP_SEEDS[:20]:
+        p, parts = _laptop(seed)
+        base = np.concatenate([parts["base"], parts["deck"]])
+        # Thickness measured on the mesh: the base's (with its deck) at the back, within 8-25 mm.
+        assert 0.008 - 1e-9 <= np.ptp(base[:, 1]) <= 0.025 + 1e-9
+        lid_t = p.lid_thickness_m
+        lid = np.concatenate([parts[n] for n in LID])
+        if p.opening_rad == 0.0:
+            # Lying on the deck, which slopes down to the front: t(z) in the base's own frame.
+            z_b = lid[:, 2] - (base[:, 2].min() + base[:, 2].max()) / 2.0
+            y_b = lid[:, 1] - base[:, 1].min()
+            top = p.front_thickness_m + (p.back_thickness_m - p.front_thickness_m) * (p.depth_m / 2 - z_b) / p.depth_m
+            assert np.all(y_b > top + 2e-4) and np.all(y_b < top + lid_t + 0.001)
+        # Rounded corners in plan: no base vertex near the corners of its footprint.
+        corners = np.array([[x, z] for x in (base[:, 0].min(), base[:, 0].max())
+                            for z in (base[:, 2].min(), base[:, 2].max())])
+        gap = np.linalg.norm(base[None, :, [0, 2]] - corners[:, None], axis=2).min()
+        assert gap > 0.3 * p.corner_radius_m
+        # The keys lie below the deck round them: a recessed keyboard.
+        keys, deck = parts["keys"], parts["deck"]
+        in_well = (np.abs(deck[:, 0]) < p.keyboard_m[0] / 2 + 1e-9)
+        assert keys[:, 1].max() < deck[in_well, 1].max() - 1e-4
 
 
 # --- camera ------------------------------------------------------------------------------------
@@ -281,7 +354,7 @@ def test_camera_lens_points_to_plus_z() -> None:
         radius = np.hypot(front[:, 0] - centre[0], front[:, 1] - centre[1])
         # The most +Z vertices are one ring of a round barrel, facing +Z.
         assert len(front) >= 24, s.mesh_id
-        assert np.ptp(radius) < 1e-9 and 0.012 < radius.mean() < 0.05, s.mesh_id
+        assert np.ptp(radius) < 1e-9 and 0.012 < radius.mean() < 0.075, s.mesh_id  # a flared hood's rim
         assert v[:, 1].min() < centre[1] - radius.mean() and centre[1] + radius.mean() < v[:, 1].max()
         # The body is behind the lens: most of the mesh's depth lies behind the front ring.
         assert np.mean(v[:, 2] < centre[2] - 0.01) > 0.3

@@ -16,6 +16,7 @@ from fsnet.shared.bop.reader import read_bop_frames
 from fsnet.shared.data.replay import ReplayBuffer
 from fsnet.shared.inference.checkpoints import resolve_checkpoint
 from fsnet.shared.messages.frame import Frame, decode_frame
+from fsnet.shared.model.checkpoint import MODEL_JSON
 from fsnet.shared.model.config import FSNetConfig
 from fsnet.shared.model.presets import preset_config
 from fsnet.shared.pipeline.signals import stop_event_on_signals
@@ -25,7 +26,7 @@ from fsnet.shared.train.distributed import init_distributed, shutdown_distribute
 from fsnet.shared.train.loop import Trainer, TrainResult, check_new_run
 from fsnet.shared.train.presets import finetune_optim, preset_train_defaults
 from fsnet.shared.train.promotion import PromotionGate
-from fsnet.shared.train.promotion_log import resumed_served_score
+from fsnet.shared.train.promotion_log import PROMOTED_DIR, resumed_served_score
 from fsnet.shared.train.sources import BatchSource, without_rgb
 from fsnet.shared.train.validation import Validator
 from fsnet.shared.transport.session import open_session
@@ -110,10 +111,13 @@ def _validation_set(folder: Path, config: TrainConfig, n_objects: int) -> Valida
 
 
 def _promotion_gate(settings: TrainSettings, config: TrainConfig) -> PromotionGate:
-    """The gate, its bar the last promoted checkpoint of a resumed run, else the baseline's score."""
+    """The gate, its bar the last promoted checkpoint of a resumed run on the same gate set, else the score
+    of the served model: a resumed run's promoted one, or the baseline."""
     gate = PromotionGate(_validation_set(settings.gate_data, config, settings.gate_objects), settings.out)
-    gate.served_score = resumed_served_score(settings.out) if settings.resume else None
-    baseline = settings.gate_baseline or settings.init_from
+    gate.served_score = resumed_served_score(settings.out, gate.validator.fingerprint) if settings.resume else None
+    promoted = settings.out / PROMOTED_DIR
+    baseline = (promoted if settings.resume and (promoted / MODEL_JSON).is_file()
+                else settings.gate_baseline or settings.init_from)
     if gate.served_score is None and baseline is not None:
         model = resolve_checkpoint(baseline)
         if model is None:

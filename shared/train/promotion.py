@@ -66,7 +66,7 @@ class PromotionGate:
         score = self.score(checkpoint)
         bar = self.served_score
         promoted = math.isfinite(score) and (bar is None or score <= bar)
-        decision = PromotionDecision(step, score, bar, promoted)
+        decision = PromotionDecision(step, score, bar, promoted, self.validator.fingerprint)
         if promoted:
             self.served_score = score
             copy_model(checkpoint, self.run_dir / PROMOTED_DIR)

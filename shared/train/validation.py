@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import functools
+import hashlib
 from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
@@ -50,6 +52,15 @@ class Validator:
             raise ValueError("validation needs at least one sample")
         self.samples = list(samples)
         self.batch_size = batch_size
+
+    @functools.cached_property
+    def fingerprint(self) -> str:
+        """16 hex digits of SHA-256 over every sample's category and points: equal for the same samples."""
+        digest = hashlib.sha256()
+        for sample in self.samples:
+            digest.update(sample.category.encode())
+            digest.update(np.ascontiguousarray(sample.points_cam_m, dtype=np.float32).tobytes())
+        return digest.hexdigest()[:16]
 
     @torch.no_grad()
     def evaluate(self, model: torch.nn.Module, device: torch.device) -> dict[str, float]:

@@ -126,6 +126,24 @@ def test_the_gate_holds_back_checkpoints_worse_than_the_served_model(tiny_datase
     assert latest_checkpoint(out).name == "step-000002"
 
 
+@pytest.mark.slow
+def test_a_resumed_run_on_another_gate_set_scores_its_served_model_afresh(tiny_dataset, tmp_path):
+    """Scores of one validation set are no bar on another: resumed with a new set, the gate scores the run's
+    promoted model on it before judging the next candidate."""
+    out = tmp_path / "gated"
+    common = ["train", "--data", str(tiny_dataset), "--out", str(out), "--batch-size", "4", "--checkpoint-every", "1",
+              "--torch-threads", "1", "--gate-data", str(tiny_dataset)]
+    first = run([*FSNET, *common, "--steps", "1", "--gate-objects", "16"])
+    assert first.returncode == 0, first.stderr[-2000:]
+    resumed = run([*FSNET, *common, "--steps", "2", "--gate-objects", "2", "--resume"])
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"the served model {out / 'promoted'} scores" in resumed.stderr
+    first_set, second_set = read_decisions(out)
+    assert first_set.promoted and first_set.served_score is None  # no baseline: the first candidate
+    assert second_set.gate_set != first_set.gate_set and second_set.served_score is not None
+    assert second_set.served_score != pytest.approx(first_set.score)  # the same model, scored on the new set
+
+
 def test_fine_tuning_starts_at_the_third_stage_of_the_schedule(tiny_dataset, clean_fsnet_env):
     from fsnet.services.train.service import build_configs
     from fsnet.services.train.settings import TrainSettings

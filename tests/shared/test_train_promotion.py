@@ -50,7 +50,8 @@ def test_a_worse_candidate_is_held_back_and_one_as_good_is_promoted(validator, r
     assert [(d.step, d.promoted) for d in read_decisions(tmp_path)] == [(10, False), (20, True)]
     # The promoted model is kept where no pruning reaches it; the held-back one never got there.
     assert (tmp_path / "promoted" / "model.safetensors").read_bytes() == (same / "model.safetensors").read_bytes()
-    assert resumed_served_score(tmp_path) == pytest.approx(equal.score, abs=1e-5)
+    assert resumed_served_score(tmp_path, validator.fingerprint) == pytest.approx(equal.score, abs=1e-5)
+    assert resumed_served_score(tmp_path, "another-set") is None  # scores of another set are no bar
 
 
 @pytest.mark.slow
@@ -69,15 +70,31 @@ def test_without_a_baseline_the_first_candidate_is_promoted(validator, random_mo
     assert first.promoted and first.served_score is None
 
 
-def test_a_restart_keeps_the_bar(tmp_path):
-    record_decision(tmp_path, PromotionDecision(step=50, score=9.0, served_score=7.5, promoted=False))
-    assert resumed_served_score(tmp_path) == 7.5  # nothing promoted yet: the baseline's bar
-    record_decision(tmp_path, PromotionDecision(step=100, score=7.0, served_score=7.5, promoted=True))
-    record_decision(tmp_path, PromotionDecision(step=150, score=7.9, served_score=7.0, promoted=False))
-    assert resumed_served_score(tmp_path) == 7.0
+def test_a_restart_keeps_the_bar_of_its_gate_set(tmp_path):
+    def decide(step, score, bar, promoted):
+        record_decision(tmp_path, PromotionDecision(step, score, bar, promoted, gate_set="set-a"))
+
+    decide(50, 9.0, 7.5, False)
+    assert resumed_served_score(tmp_path, "set-a") == 7.5  # nothing promoted yet: the baseline's bar
+    decide(100, 7.0, 7.5, True)
+    decide(150, 7.9, 7.0, False)
+    assert resumed_served_score(tmp_path, "set-a") == 7.0
+    assert resumed_served_score(tmp_path, "set-b") is None
     with open(tmp_path / "promotion.csv", "a") as f:
         f.write("200,6.5")  # a row cut short by a kill is not a decision
     assert [d.step for d in read_decisions(tmp_path)] == [50, 100, 150]
+
+
+def test_a_promotion_file_older_than_the_gate_set_column_still_reads(tmp_path):
+    (tmp_path / "promotion.csv").write_text("step,score,served_score,promoted\n100,7.000000,7.500000,1\n")
+    assert read_decisions(tmp_path) == [PromotionDecision(100, 7.0, 7.5, True, gate_set="")]
+    assert resumed_served_score(tmp_path, "set-a") is None
+
+
+@pytest.mark.slow
+def test_the_gate_set_fingerprint_names_the_samples(validator):
+    assert Validator(validator.samples).fingerprint == validator.fingerprint
+    assert Validator(validator.samples[:-1]).fingerprint != validator.fingerprint
 
 
 def test_the_status_line_shows_the_served_and_the_candidate_scores(tmp_path):

@@ -75,16 +75,17 @@ class RecipeRow:
                                    teacher_mask_steps=0 if self.predicted_mask else budget.steps)
 
 
+# In the order they run: the two ends first, then the single changes, the riskiest first.
 ROWS: tuple[RecipeRow, ...] = (
     RecipeRow("before", "before (the previous recipe)"),
-    RecipeRow("pooling", "+ pooling as the public code", pooling=True),
-    RecipeRow("mask-labels", "+ mask labels", mask_labels=True),
-    RecipeRow("predicted-mask", "+ heads on the predicted mask", predicted_mask=True),
-    RecipeRow("head-rates", "+ per-head learning rates", head_rates=True),
-    RecipeRow("halving", "+ the paper's halving schedule", halving=True),
-    RecipeRow("coarse", "+ 768 points pooled by 3", coarse=True),
     RecipeRow("after", "after (all but the coarse points)", pooling=True, mask_labels=True, predicted_mask=True,
               head_rates=True, halving=True),
+    RecipeRow("head-rates", "+ per-head learning rates", head_rates=True),
+    RecipeRow("predicted-mask", "+ heads on the predicted mask", predicted_mask=True),
+    RecipeRow("halving", "+ the paper's halving schedule", halving=True),
+    RecipeRow("mask-labels", "+ mask labels", mask_labels=True),
+    RecipeRow("pooling", "+ pooling as the public code", pooling=True),
+    RecipeRow("coarse", "+ 768 points pooled by 3", coarse=True),
 )
 
 BUDGETS: dict[str, Budget] = {

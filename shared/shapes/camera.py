@@ -20,7 +20,7 @@ from typing import Literal
 
 import numpy as np
 
-from fsnet.shared.shapes.parts import Part, rotation_x
+from fsnet.shared.shapes.parts import Part, choose, rotation_x
 from fsnet.shared.shapes.revolve import revolve_profile
 from fsnet.shared.shapes.solids import extrude_convex, loft_convex, regular_polygon, rounded_rectangle
 
@@ -174,8 +174,7 @@ class CameraParams:
 
 def sample_camera_params(rng: np.random.Generator) -> CameraParams:
     """Draw a camera: a style by STYLES' shares, then its body, lens and controls."""
-    shares = np.array([STYLES[s]["share"] for s in STYLE_NAMES])
-    style: Style = STYLE_NAMES[int(rng.choice(len(STYLE_NAMES), p=shares / shares.sum()))]  # type: ignore[assignment]
+    style: Style = choose(rng, {n: v["share"] for n, v in STYLES.items()})  # type: ignore[assignment]
     r = STYLES[style]
     width, height, depth = (rng.uniform(*r[k]) for k in ("width", "height", "depth"))
     has_grip = rng.random() < r["grip"]
@@ -258,9 +257,7 @@ def _sample_lens(rng: np.random.Generator, style: Style, radius: float, max_oute
             rings.append((0.15, 0.45, rng.uniform(0.0008, 0.002)))
     else:
         column = 1 if style == "film_slr" else 0
-        names = tuple(LENS_CLASSES)
-        shares = np.array([LENS_CLASSES[n]["share"][column] for n in names])
-        kind = names[int(rng.choice(len(names), p=shares / shares.sum()))]
+        kind = choose(rng, {n: v["share"][column] for n, v in LENS_CLASSES.items()})
         length = rng.uniform(*LENS_CLASSES[kind]["length"])
         if style == "film_slr":
             length = min(length, 0.11)
@@ -281,6 +278,8 @@ def _sample_lens(rng: np.random.Generator, style: Style, radius: float, max_oute
         wall_room = max_outer - front - _HOOD_GAP_M - 0.002
         if wall_room < 0.0:
             hood, hood_length = "none", 0.0
+        elif hood == "flared" and wall_room < 0.005:
+            hood, hood_flare = "round", min(hood_flare, 0.002)  # no room to flare within the body's height
         hood_flare = max(0.0, min(hood_flare, wall_room))
     return LensParams(
         radius_m=radius, front_radius_m=front, length_m=length, mount_m=mount,

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fsnet.shared.shapes.parts import Part, rotation_x
+from fsnet.shared.shapes.parts import Part, choose, rotation_x
 from fsnet.shared.shapes.solids import extrude_convex, frame_prism, loft_convex, regular_polygon, rounded_rectangle
 
 HINGE_SIDES = 16
@@ -95,9 +95,7 @@ class LaptopParams:
 
 def sample_opening_deg(rng: np.random.Generator) -> float:
     """An opening angle: closed, ajar, partly, normally or wide open by OPENING_CLASSES' shares."""
-    names = tuple(OPENING_CLASSES)
-    shares = np.array([OPENING_CLASSES[n][0] for n in names])
-    _, low, high = OPENING_CLASSES[names[int(rng.choice(len(names), p=shares / shares.sum()))]]
+    _, low, high = OPENING_CLASSES[choose(rng, {n: v[0] for n, v in OPENING_CLASSES.items()})]
     return float(rng.uniform(low, high)) if high > low else low
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fsnet.shared.shapes.parts import Part
+from fsnet.shared.shapes.parts import Part, choose
 from fsnet.shared.shapes.revolve import revolve_profile
 from fsnet.shared.shapes.solids import min_curvature_radius_m, sweep_tube
 from fsnet.shared.shapes.vessel import VesselParams, VesselProfile, vessel_profile
@@ -56,10 +56,12 @@ class HandleParams:
 
 @dataclass(frozen=True)
 class MugParams:
-    """A mug: its body and its handle."""
+    """A mug: its body and its handle, and the names of their styles (BODY_STYLES, HANDLE_STYLES)."""
 
     body: VesselParams
     handle: HandleParams
+    style: str = "standard"
+    handle_style: str = "d"
 
 
 #: Body styles: share, widest outer radius, wall height (foot excluded), flare (rim radius over bottom
@@ -95,15 +97,10 @@ HANDLE_STYLES: dict[str, dict] = {
 }
 
 
-def _pick(rng: np.random.Generator, styles: dict[str, dict]) -> str:
-    names = tuple(styles)
-    shares = np.array([styles[n]["share"] for n in names])
-    return names[int(rng.choice(len(names), p=shares / shares.sum()))]
-
-
 def sample_mug_params(rng: np.random.Generator) -> MugParams:
     """Draw a mug: a body style (BODY_STYLES), an optional foot ring, a handle style (HANDLE_STYLES)."""
-    style = BODY_STYLES[_pick(rng, BODY_STYLES)]
+    style_name = choose(rng, {n: v["share"] for n, v in BODY_STYLES.items()})
+    style = BODY_STYLES[style_name]
     widest_radius = rng.uniform(*style["radius"])
     height = rng.uniform(*style["height"])
     wall = rng.uniform(*style["wall"])
@@ -128,7 +125,7 @@ def sample_mug_params(rng: np.random.Generator) -> MugParams:
         foot_outer_radius_m=core_radius * base_fraction * rng.uniform(0.9, 1.0) if has_foot else 0.0,
         foot_width_m=foot_width if has_foot else 0.0,
     )
-    kind = "finger" if style is BODY_STYLES["espresso"] else _pick(rng, HANDLE_STYLES)
+    kind = "finger" if style_name == "espresso" else choose(rng, {n: v["share"] for n, v in HANDLE_STYLES.items()})
     h = HANDLE_STYLES[kind]
     half_width = rng.uniform(*h["half_width"])
     lift = body.foot_height_m
@@ -142,7 +139,7 @@ def sample_mug_params(rng: np.random.Generator) -> MugParams:
         half_depth_m=half_width * rng.uniform(1.0, 1.9),
         roundness=rng.uniform(2.0, 3.5),
     )
-    return MugParams(body, handle)
+    return MugParams(body, handle, style_name, kind)
 
 
 def mug_parts(p: MugParams) -> tuple[list[Part], list[Part]]:

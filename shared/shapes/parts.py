@@ -38,6 +38,13 @@ class Part:
         return Part(vertices, self.faces)
 
 
+def choose(rng: np.random.Generator, shares: dict[str, float]) -> str:
+    """One name of ``shares`` (name -> share, any positive scale), drawn with probability proportional to its share."""
+    names = tuple(shares)
+    weights = np.array([shares[n] for n in names], dtype=np.float64)
+    return names[int(rng.choice(len(names), p=weights / weights.sum()))]
+
+
 def rotation_x(angle_rad: float) -> np.ndarray:
     """(3, 3) rotation about +X by ``angle_rad`` (right hand); +90 deg maps +Y onto +Z."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)

@@ -1,4 +1,4 @@
-"""Prisms of convex polygons with rounded corners, and tubes swept along planar curves.
+"""Prisms and lofts of convex polygons with rounded corners, frames (rings), and tubes swept along planar curves.
 
 CONVENTIONS
 - Polygons are (M, 2) float64 metres, convex, counter-clockwise in their (a, b) plane.

@@ -20,8 +20,12 @@ from fsnet.shared.shapes import (
 )
 from fsnet.shared.shapes.bottle import bottle_profile, sample_bottle_params
 from fsnet.shared.shapes.bowl import sample_bowl_params
+from fsnet.shared.shapes.camera import MAX_LENS_REACH_M, named_camera_parts, sample_camera_params
+from fsnet.shared.shapes.camera import STYLES as CAMERA_STYLES
 from fsnet.shared.shapes.can import can_profile, sample_can_params
 from fsnet.shared.shapes.laptop import named_laptop_parts, sample_laptop_params
+from fsnet.shared.shapes.mug import BODY_STYLES as MUG_BODY_STYLES
+from fsnet.shared.shapes.mug import HANDLE_STYLES as MUG_HANDLE_STYLES
 from fsnet.shared.shapes.mug import sample_mug_params
 from fsnet.shared.shapes.vessel import vessel_profile
 
@@ -105,6 +109,25 @@ def test_generation_is_deterministic_and_seeds_differ(category: str) -> None:
     assert a.mesh_id == b.mesh_id == f"procedural/{category}/000007"
     c = make_procedural_shape(category, 8)
     assert not np.array_equal(a.size_m, c.size_m)
+
+
+@pytest.mark.parametrize("category, style_of", [
+    ("camera", lambda rng: sample_camera_params(rng).style),
+    ("laptop", lambda rng: int(np.degrees(sample_laptop_params(rng).opening_rad) // 45)),
+    ("mug", lambda rng: (sample_mug_params(rng).style, sample_mug_params(rng).handle_style)),
+], ids=["camera", "laptop", "mug"])
+def test_every_style_is_deterministic_and_within_the_face_budget(category: str, style_of) -> None:
+    first: dict = {}
+    faces = []
+    for seed in range(300):
+        faces.append(len(shape(category, seed).mesh.faces) if seed < 120 else 0)
+        first.setdefault(style_of(np.random.default_rng([category_index(category), seed])), seed)
+    assert max(faces) <= 4000, max(faces)
+    for seed in first.values():
+        a, b = make_procedural_shape(category, seed), make_procedural_shape(category, seed)
+        assert a.mesh.vertices.tobytes() == b.mesh.vertices.tobytes()
+        assert a.mesh.faces.tobytes() == b.mesh.faces.tobytes()
+        assert len(a.mesh.faces) <= 4000
 
 
 def test_categories_draw_from_distinct_streams() -> None:
@@ -243,6 +266,72 @@ def test_mug_handle_never_pokes_into_the_cavity() -> None:
         assert np.sum(rho < r_out) >= 2 * 12, s.mesh_id
 
 
+def _mug_seeds_by_style(count: int = 4) -> dict[str, list[int]]:
+    """The first ``count`` seeds of each body and handle style."""
+    found: dict[str, list[int]] = {}
+    for seed in range(600):
+        p = sample_mug_params(np.random.default_rng([category_index("mug"), seed]))
+        for name in (p.style, "handle:" + p.handle_style):
+            if len(found.setdefault(name, [])) < count:
+                found[name].append(seed)
+    return found
+
+
+def test_mug_styles_keep_the_handle_on_plus_x_and_the_body_shapes_they_name() -> None:
+    by_style = _mug_seeds_by_style()
+    assert set(by_style) == set(MUG_BODY_STYLES) | {"handle:" + h for h in MUG_HANDLE_STYLES}, set(by_style)
+    for seeds in by_style.values():
+        for seed in seeds:
+            p, s = sample_mug_params(np.random.default_rng([category_index("mug"), seed])), shape("mug", seed)
+            assert s.mesh.is_watertight and all(part.volume > 0 for part in s.mesh.split(only_watertight=False))
+            hf = s.handle_faces
+            handle = s.mesh.vertices[np.unique(s.mesh.faces[hf])]
+            body = _body_vertices(s)
+            axis_x = (body[:, 0].min() + body[:, 0].max()) / 2.0
+            # The handle is the +X extreme, standing out of the wall by about its style's reach.
+            assert handle[:, 0].max() == s.mesh.vertices[:, 0].max() and axis_x < 0.0, s.mesh_id
+            reach = handle[:, 0].max() - body[:, 0].max()
+            low, high = MUG_HANDLE_STYLES[p.handle_style]["reach"]
+            assert low - 0.003 < reach < high + 2 * p.handle.half_width_m + 0.006, (s.mesh_id, reach)
+            _, profile = _body_profile(s)
+            rim = int(np.argmax(profile[:, 1]))
+            outer = profile[: rim + 1]
+            level = (outer[:, 1] - outer[:, 1].min()) / np.ptp(outer[:, 1])
+            top_r, bottom_r = outer[level >= 0.8, 0].max(), outer[level <= 0.35, 0].max()
+            style = MUG_BODY_STYLES[p.style]
+            # (A body narrowing upward from its rounded bottom corner peaks a little below its radius.)
+            assert 0.95 * style["radius"][0] <= outer[:, 0].max() <= style["radius"][1] + 1e-9, s.mesh_id
+            height = np.ptp(profile[:, 1]) - p.body.foot_height_m
+            # The rim bead may stand a half wall over the wall height.
+            assert style["height"][0] - 1e-9 <= height <= style["height"][1] + p.body.wall_m, s.mesh_id
+            if p.style == "tapered":
+                assert top_r > 1.06 * bottom_r, s.mesh_id  # wider at the top
+            if p.style == "belly":
+                assert top_r < 0.95 * bottom_r, s.mesh_id  # wider at the bottom
+            if p.style == "espresso":
+                assert p.handle_style == "finger" and reach < 0.025 and s.size_m[1] < 0.07, s.mesh_id
+
+
+def test_a_foot_ring_lifts_the_mug_bottom_off_the_table() -> None:
+    feet = 0
+    for seed in range(80):
+        p, s = sample_mug_params(np.random.default_rng([category_index("mug"), seed])), shape("mug", seed)
+        body = _body_vertices(s)
+        axis_x = (body[:, 0].min() + body[:, 0].max()) / 2.0
+        poles = _axis_poles(s.mesh, axis_x)
+        low = s.mesh.vertices[:, 1].min()
+        if p.body.foot_height_m > 0.0:
+            feet += 1
+            # The underside's centre is raised by the foot's height; the lowest ring is the foot.
+            assert poles[0] - low == pytest.approx(p.body.foot_height_m, abs=1e-9), s.mesh_id
+            lowest = body[body[:, 1] < low + 1e-9]
+            rho = np.hypot(lowest[:, 0] - axis_x, lowest[:, 2])
+            assert rho.min() > 0.3 * p.body.foot_outer_radius_m, s.mesh_id
+        else:
+            assert poles[0] == pytest.approx(low, abs=1e-12), s.mesh_id
+    assert 10 < feet < 50, feet
+
+
 def test_other_categories_have_no_handle_faces() -> None:
     for category in ("bottle", "bowl", "camera", "can", "laptop"):
         assert shape(category, 0).handle_faces is None
@@ -358,6 +447,108 @@ def test_camera_lens_points_to_plus_z() -> None:
         assert v[:, 1].min() < centre[1] - radius.mean() and centre[1] + radius.mean() < v[:, 1].max()
         # The body is behind the lens: most of the mesh's depth lies behind the front ring.
         assert np.mean(v[:, 2] < centre[2] - 0.01) > 0.3
+
+
+def _camera(seed: int):
+    p = sample_camera_params(np.random.default_rng([category_index("camera"), seed]))
+    return p, _family_parts("camera", seed, sample_camera_params, named_camera_parts)
+
+
+CAMERA_SEEDS = range(0, 200, 2)
+
+
+def test_camera_grip_on_minus_x_hump_on_top_and_lens_rim_furthest_forward() -> None:
+    seen = set()
+    for seed in CAMERA_SEEDS:
+        p, parts = _camera(seed)
+        seen.add(p.style)
+        body, lens = parts["body"], parts["lens"]
+        body_lo, body_hi = body.min(axis=0), body.max(axis=0)
+        np.testing.assert_allclose(body_hi - body_lo, [p.width_m, p.height_m, p.depth_m], atol=1e-12)
+        body_x = (body_lo[0] + body_hi[0]) / 2.0
+        # The lens rim is the +Z extreme by a margin: no other part reaches as far forward.
+        rim_z = lens[:, 2].max()
+        for name, q in parts.items():
+            if name != "lens":
+                assert q[:, 2].max() < rim_z - 1e-3, (seed, name)
+        # The rim ring is round about an axis parallel to Z, at the lens position, inside the body's height.
+        rim = lens[lens[:, 2] > rim_z - 1e-9]
+        axis = np.array([body_x + p.lens_x_m, (body_lo[1] + body_hi[1]) / 2.0 + p.lens_y_m])
+        np.testing.assert_allclose(rim[:, :2].mean(axis=0), axis, atol=1e-9)
+        assert np.ptp(np.hypot(*(rim[:, :2] - axis).T)) < 1e-9
+        assert body_lo[1] < lens[:, 1].min() and lens[:, 1].max() < body_hi[1], seed
+        if "grip" in parts:  # on the right-hand (-X) end, standing out of the front
+            grip = parts["grip"]
+            assert grip[:, 0].max() < body_x - 0.2 * p.width_m and grip[:, 0].min() == pytest.approx(body_lo[0])
+            assert grip[:, 2].min() > body_hi[2] - 0.0021 and grip[:, 2].max() > body_hi[2] + 0.002
+        if "hump" in parts:  # on the top plate, over the lens, the highest part but the hot shoe
+            hump = parts["hump"]
+            assert hump[:, 1].min() > body_hi[1] - 0.0021 and hump[:, 1].max() > body_hi[1] + 0.009
+            assert (hump[:, 0].min() + hump[:, 0].max()) / 2.0 == pytest.approx(axis[0], abs=1e-9)
+            others = [q[:, 1].max() for n, q in parts.items() if n not in ("hump", "hot_shoe")]
+            assert hump[:, 1].max() > max(others), seed
+        if "hot_shoe" in parts:
+            shoe = parts["hot_shoe"]
+            top = parts["hump"][:, 1].max() if "hump" in parts else body_hi[1]
+            assert shoe[:, 1].min() == pytest.approx(top - 0.002) and shoe[:, 1].max() > top
+            assert (shoe[:, 0].min() + shoe[:, 0].max()) / 2.0 == pytest.approx(axis[0], abs=1e-9)
+        dials = [q for n, q in parts.items() if n.startswith("dial_")]
+        assert dials, seed  # at least the shutter button
+        for dial in dials:  # on the top plate (or the grip's top, 2 % lower)
+            assert dial[:, 1].min() > body_hi[1] - 0.02 * p.height_m - 0.0021 and dial[:, 1].max() > body_lo[1]
+        assert dials[0][:, 0].mean() < body_x, seed  # the shutter button is on the grip's (-X) side
+        if p.style in ("dslr", "film_slr"):
+            assert "hump" in parts, seed
+        if p.style in ("compact", "rangefinder"):
+            assert "hump" not in parts, seed
+        if p.style == "rangefinder":
+            assert axis[0] < body_x, seed  # the lens beside the viewfinder window, which is at the +X end
+            if "window" in parts:
+                assert parts["window"][:, 0].min() > axis[0] + p.lens.barrel_radius_m
+        if p.style == "film_slr":
+            assert "crank" in parts and parts["crank"][:, 0].mean() > body_x, seed  # rewind crank on +X
+    assert seen == set(CAMERA_STYLES), seen
+
+
+def test_camera_styles_sizes_lenses_and_hoods_follow_their_ranges() -> None:
+    params = [sample_camera_params(np.random.default_rng([category_index("camera"), instance_seed("train", i)]))
+              for i in range(500)]
+    shares = {style: np.mean([p.style == style for p in params]) for style in CAMERA_STYLES}
+    for style, share in shares.items():
+        assert abs(share - CAMERA_STYLES[style]["share"]) < 0.07, shares
+    for p in params:
+        r = CAMERA_STYLES[p.style]
+        for key, value in (("width", p.width_m), ("height", p.height_m), ("depth", p.depth_m)):
+            assert r[key][0] <= value <= r[key][1], (p.style, key, value)
+        assert p.lens.reach_m <= MAX_LENS_REACH_M + 1e-12 and p.lens.outer_radius_m <= p.height_m / 2.0
+    reach = np.array([p.lens.reach_m for p in params])
+    # From pancakes to long zooms, with and without hoods of both kinds.
+    assert np.mean(reach < 0.03) > 0.15 and np.mean(reach > 0.1) > 0.08, reach
+    hoods = [p.lens.hood for p in params]
+    assert hoods.count("round") > 10 and hoods.count("flared") > 15 and hoods.count("none") > 300
+    sizes = np.array([shape("camera", s).size_m for s in CAMERA_SEEDS])
+    assert sizes[:, 2].min() < 0.06 and sizes[:, 2].max() > 0.19, sizes[:, 2]
+
+
+def test_lens_hoods_are_hollow_and_flared_hoods_widen_forward() -> None:
+    found = set()
+    for seed in CAMERA_SEEDS:
+        p, parts = _camera(seed)
+        if p.lens.hood == "none" or p.lens.hood in found:
+            continue
+        found.add(p.lens.hood)
+        lens = parts["lens"]
+        rim_z = lens[:, 2].max()
+        axis = lens[lens[:, 2] > rim_z - 1e-9][:, :2].mean(axis=0)
+        rho = np.hypot(*(lens[:, :2] - axis).T)
+        # The glass (on the axis, in front) lies a hood's length behind the rim: the hood is hollow.
+        glass = lens[rho < 1e-9][:, 2].max()
+        assert rim_z - glass > p.lens.hood_length_m, seed
+        rim_r, base_r = rho[lens[:, 2] > rim_z - 1e-9].mean(), p.lens.front_radius_m + 0.0015 + p.lens.hood_wall_m
+        assert rim_r == pytest.approx(base_r + p.lens.hood_flare_m, abs=1e-9)
+        if p.lens.hood == "flared":
+            assert rim_r > base_r + 0.005
+    assert found == {"round", "flared"}
 
 
 def test_camera_family_has_varied_bodies() -> None:

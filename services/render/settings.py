@@ -39,6 +39,9 @@ class SceneSettings(FsnetSettings):
     stable_pose_probability: float = Field(default=0.0, ge=0.0, le=1.0, description=(
         "chance that an object rests in one of its stable poses (on its side, back, upside down...: trimesh's "
         "compute_stable_poses, by their probabilities) instead of standing upright (docs/rendering.md)"))
+    touching_probability: float = Field(default=0.0, ge=0.0, le=1.0, description=(
+        "chance that an object after the first is placed touching one already on the table (convex footprints "
+        "0.5-1 mm apart) instead of 1 cm clear of all; as usual where it cannot (docs/rendering.md)"))
     min_distance_m: float = Field(default=0.4, gt=0.1, le=20.0, description="nearest camera distance, m")
     max_distance_m: float = Field(default=1.2, gt=0.1, le=20.0, description="farthest camera distance, m")
     width: int = Field(default=REAL275_INTRINSICS.width, ge=16, le=4096, description="image width, pixels")
@@ -94,7 +97,8 @@ class SceneSettings(FsnetSettings):
         return SceneConfig(objects=(self.min_objects, self.max_objects),
                            distractors=(0, self.max_distractors),
                            camera_distance_m=(self.min_distance_m, self.max_distance_m),
-                           stable_pose_probability=self.stable_pose_probability)
+                           stable_pose_probability=self.stable_pose_probability,
+                           touching_probability=self.touching_probability)
 
     def noise_config(self) -> DepthNoiseConfig | None:
         from fsnet.shared.render import DepthNoiseConfig

@@ -89,9 +89,16 @@ def place_footprint(radius_m: float, placed_xy_r: list[tuple[float, float, float
         r = free * np.sqrt(rng.random())
         a = rng.uniform(0.0, 2 * np.pi)
         x, y = r * np.cos(a), r * np.sin(a)
-        if all(np.hypot(x - px, y - py) >= radius_m + pr + gap_m for px, py, pr in placed_xy_r):
+        if disc_is_clear(x, y, radius_m, placed_xy_r, gap_m):
             return float(x), float(y)
     return None
 
 
-__all__ = ["R_WORLD_FROM_UPRIGHT", "footprint_radius_m", "place_footprint", "rest_height_m", "rest_rotation"]
+def disc_is_clear(x: float, y: float, radius_m: float, placed_xy_r: list[tuple[float, float, float]],
+                  gap_m: float) -> bool:
+    """Whether the disc of ``radius_m`` at (x, y) is at least ``gap_m`` from every placed disc (x, y, radius)."""
+    return all(np.hypot(x - px, y - py) >= radius_m + pr + gap_m for px, py, pr in placed_xy_r)
+
+
+__all__ = ["R_WORLD_FROM_UPRIGHT", "disc_is_clear", "footprint_radius_m", "place_footprint", "rest_height_m",
+           "rest_rotation"]

@@ -17,6 +17,7 @@ import trimesh
 from fsnet.shared.categories import Category, check_category
 from fsnet.shared.geometry.transforms import make_transform
 from fsnet.shared.messages import Intrinsics
+from fsnet.shared.render.contact import hull_footprint_m, place_touching
 from fsnet.shared.render.placement import (
     about_vertical,
     footprint_radius_m,
@@ -56,6 +57,9 @@ class SceneConfig:
         stable_pose_probability: chance that an object rests in one of its mesh's stable poses (on its
             side, its back, upside down, ...), drawn by how likely each is (``stable_rotations``),
             instead of standing upright or leaning.
+        touching_probability: chance that an object after the first is placed against an object already
+            on the table (their hull footprints 0.5-1 mm apart, shared/render/contact.py) instead of at
+            least ``footprint_gap_m`` from all; where no such place is found it is placed as usual.
         table_side_m: edge length of the square table.
         camera_distance_m: camera to look-at point.
         camera_elevation_deg: camera height angle above the table plane.
@@ -71,6 +75,7 @@ class SceneConfig:
     tilt_probability: float = 0.15
     max_tilt_deg: float = 20.0
     stable_pose_probability: float = 0.0
+    touching_probability: float = 0.0
     table_side_m: tuple[float, float] = (2.0, 4.0)
     camera_distance_m: tuple[float, float] = (0.4, 1.2)
     camera_elevation_deg: tuple[float, float] = (20.0, 75.0)
@@ -89,8 +94,9 @@ class SceneConfig:
         if self.objects[1] > 65535:
             raise ValueError(f"scene setting objects = {self.objects}: at most 65535 instances fit a "
                              "uint16 mask")
-        if not 0.0 <= self.stable_pose_probability <= 1.0:
-            raise ValueError(f"stable_pose_probability must be in [0, 1], got {self.stable_pose_probability}")
+        for name in ("stable_pose_probability", "touching_probability"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.placement_radius_m <= 0:
             raise ValueError(f"placement_radius_m must be > 0, got {self.placement_radius_m}")
         if self.camera_distance_m[0] <= 0.1:
@@ -151,6 +157,7 @@ class SceneSampler:
         wanted = int(rng.integers(cfg.objects[0], cfg.objects[1] + 1))
         objects: list[PlacedObject] = []
         footprints: list[tuple[float, float, float]] = []
+        hulls: list[np.ndarray] = []
         tried: list[str] = []
         attempts = 0
         # A scene needs one object: a few extra picks before giving up (a lean can tip the balance).
@@ -158,7 +165,7 @@ class SceneSampler:
             attempts += 1
             category = self.categories[int(rng.integers(len(self.categories)))]
             shape = self._pick_shape(category, rng)
-            placed = self._stand(shape, footprints, rng)
+            placed = self._stand(shape, footprints, hulls, rng)
             if placed is None:
                 size = " x ".join(f"{s:.3g}" for s in shape.size_m)
                 if f"{shape.mesh_id} (size {size} m)" not in tried:
@@ -178,27 +185,42 @@ class SceneSampler:
         background = tuple(float(x) for x in rng.uniform(0.0, 0.6) * rng.uniform(0.6, 1.0, 3))
         return Scene(table=table, objects=objects, distractors=distractors, background_rgb=background)
 
-    def _stand(self, shape: ObjectShape, footprints: list[tuple[float, float, float]],
+    def _stand(self, shape: ObjectShape, footprints: list[tuple[float, float, float]], hulls: list[np.ndarray],
                rng: np.random.Generator) -> np.ndarray | None:
         """``T_world_from_obj`` of the shape resting on the table clear of ``footprints``, or None.
 
-        The new footprint is appended to ``footprints``.
+        The new footprint disc is appended to ``footprints``, and with ``touching_probability`` > 0 its
+        hull footprint (world x, y; shared/render/contact.py) to ``hulls``.
         """
+        cfg = self.config
+        R = self._rest_rotation(shape, rng)
+        vertices = np.asarray(shape.mesh.vertices)
+        radius = footprint_radius_m(shape.size_m, R)
+        hull = hull_footprint_m(vertices, R) if cfg.touching_probability else None
+        xy = None
+        # Drawn only when enabled and there is an object to touch: the default keeps its random stream.
+        if hull is not None and hulls and rng.random() < cfg.touching_probability:
+            xy = place_touching(hull, radius, hulls, footprints, cfg.placement_radius_m, cfg.footprint_gap_m, rng)
+        if xy is None:
+            xy = place_footprint(radius, footprints, cfg.placement_radius_m, cfg.footprint_gap_m, rng)
+        if xy is None:
+            return None
+        footprints.append((xy[0], xy[1], radius))
+        if hull is not None:
+            hulls.append(hull + np.asarray(xy))
+        return make_transform(R, [xy[0], xy[1], rest_height_m(vertices, R)])
+
+    def _rest_rotation(self, shape: ObjectShape, rng: np.random.Generator) -> np.ndarray:
+        """``R_world_from_obj``: a stable pose, or upright and maybe leaning, under a uniform yaw."""
         cfg = self.config
         # Drawn only when enabled: scenes of the default configuration keep their random stream.
         stable = cfg.stable_pose_probability and rng.random() < cfg.stable_pose_probability
         rotations, probabilities = self._stable_rotations(shape) if stable else (None, None)
         if rotations is not None and len(rotations):  # a mesh trimesh finds no stable pose for stands upright
-            R = about_vertical(rng.uniform(0.0, 2 * np.pi)) @ rotations[rng.choice(len(probabilities), p=probabilities)]
-        else:
-            tilt = np.radians(rng.uniform(0.0, cfg.max_tilt_deg)) if rng.random() < cfg.tilt_probability else 0.0
-            R = rest_rotation(rng.uniform(0.0, 2 * np.pi), rng.uniform(0.0, 2 * np.pi), tilt)
-        radius = footprint_radius_m(shape.size_m, R)
-        xy = place_footprint(radius, footprints, cfg.placement_radius_m, cfg.footprint_gap_m, rng)
-        if xy is None:
-            return None
-        footprints.append((xy[0], xy[1], radius))
-        return make_transform(R, [xy[0], xy[1], rest_height_m(np.asarray(shape.mesh.vertices), R)])
+            yaw = about_vertical(rng.uniform(0.0, 2 * np.pi))  # drawn before the pose, as it always was
+            return yaw @ rotations[rng.choice(len(probabilities), p=probabilities)]
+        tilt = np.radians(rng.uniform(0.0, cfg.max_tilt_deg)) if rng.random() < cfg.tilt_probability else 0.0
+        return rest_rotation(rng.uniform(0.0, 2 * np.pi), rng.uniform(0.0, 2 * np.pi), tilt)
 
     def _stable_rotations(self, shape: ObjectShape) -> tuple[np.ndarray, np.ndarray]:
         # compute_stable_poses costs 30-700 ms a mesh: once per mesh while it is among the recent ones.

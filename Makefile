@@ -58,7 +58,7 @@ results: install system-deps
 	$(FSNET) dataset --out data/test $(TEST_RECIPE)
 	$(FSNET) dataset --out data/test-clean $(TEST_RECIPE) --no-depth-noise
 	$(FSNET) dataset --out data/test-far $(TEST_RECIPE) --min-distance-m 1.2 --max-distance-m 2.0
-	$(FSNET) dataset --out data/test-resting $(TEST_RECIPE) --stable-pose-probability 0.5
+	$(FSNET) dataset --out data/test-resting $(TEST_RECIPE) --stable-pose-probability 0.5 --touching-probability 0.5
 	$(FSNET) eval --checkpoint default --data data/test --out out/results/gt
 	$(FSNET) eval --checkpoint default --data data/test --boxes jitter --out out/results/jitter
 	$(FSNET) eval --checkpoint default --data data/test-clean --out out/results/clean

@@ -23,13 +23,14 @@ SETTINGS = (
     ("jitter", "2D boxes jittered like training (shift ±10 %, scale 0.9–1.2): the detector-like setting"),
     ("clean", "ground-truth boxes, the same scenes rendered without sensor noise"),
     ("far", "ground-truth boxes, camera 1.2–2.0 m away (training saw 0.4–1.2 m)"),
-    ("resting", "ground-truth boxes, half the objects in stable poses: on their side, back, upside down "
-                "(training saw them upright)"),
+    ("resting", "ground-truth boxes, half the objects in stable poses (on their side, back, upside down) and "
+                "half touching a neighbour (training saw 30 % of each)"),
 )
-#: The accuracy the shipped default model must reach on the main setting (gt), as (operating point,
-#: minimum fraction of objects): the project's acceptance bar, published as the "Targets" table of
-#: docs/results.md, which this module writes.
-TARGETS = (("iou50", 0.90), ("10deg5cm", 0.70), ("5deg5cm", 0.40))
+#: The accuracy the shipped default model must reach on the main setting (gt), as (category or None for the
+#: mean over categories, operating point, minimum fraction of objects): the project's acceptance bar
+#: (issue 14), published as the "Targets" table of docs/results.md, which this module writes.
+TARGETS = ((None, "iou50", 0.95), (None, "iou75", 0.65), (None, "10deg5cm", 0.90), (None, "5deg5cm", 0.75),
+           ("camera", "10deg5cm", 0.80), ("laptop", "10deg5cm", 0.80))
 POINTS = ("iou25", "iou50", "iou75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm")
 
 
@@ -64,9 +65,14 @@ def robustness_table(out_dir: Path) -> list[str]:
 
 def targets_table(summary: dict) -> list[str]:
     lines = ["| target | required | reached | met |", "|---|---|---|---|"]
-    for point, required in TARGETS:
-        reached = summary["mean"]["accuracy"][point]
-        lines.append(f"| {point} | ≥ {100 * required:.0f} % | {100 * reached:.1f} % | "
+    for category, point, required in TARGETS:
+        block = summary["mean"] if category is None else summary["per_category"].get(category)
+        name = point if category is None else f"{category} {point}"
+        if block is None:
+            lines.append(f"| {name} | ≥ {100 * required:.0f} % | - | no object of the category |")
+            continue
+        reached = block["accuracy"][point]
+        lines.append(f"| {name} | ≥ {100 * required:.0f} % | {100 * reached:.1f} % | "
                      f"{'yes' if reached >= required else f'no ({100 * (required - reached):.1f} points short)'} |")
     return lines
 

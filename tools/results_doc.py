@@ -24,7 +24,7 @@ SETTINGS = (
     ("clean", "ground-truth boxes, the same scenes rendered without sensor noise"),
     ("far", "ground-truth boxes, camera 1.2–2.0 m away (training saw 0.4–1.2 m)"),
     ("resting", "ground-truth boxes, half the objects in stable poses (on their side, back, upside down) and "
-                "half touching a neighbour (training saw 30 % of each)"),
+                "half touching a neighbour (the shipped model's training saw them upright and apart)"),
 )
 #: The accuracy the shipped default model must reach on the main setting (gt), as (category or None for the
 #: mean over categories, operating point, minimum fraction of objects): the project's acceptance bar

@@ -1,9 +1,8 @@
 """Object/background labels of cropped points: from the instance mask, or from the 3D box.
 
 ``mask_labels`` reads the frame's instance mask at each point's pixel: exact where the mask is (rendered
-frames), and what training uses by default (``SampleConfig.point_labels``). ``box_labels`` is the paper's
-relabelling, for data without trustworthy masks; on rendered frames it is wrong for about 10 % of the
-points (docs/data-pipeline.md).
+frames). ``box_labels`` is the paper's relabelling and training's default (``SampleConfig.point_labels``);
+on rendered frames it is wrong for about 10 % of the points (docs/data-pipeline.md).
 
 After 2D box jitter, a crop holds object points the ground-truth crop held and new background
 points it did not. Instead of re-running a mask, each point is labelled by geometry: it is an

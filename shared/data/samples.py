@@ -2,9 +2,9 @@
 
 Per annotated object: jitter its ground-truth 2D box (shared/data/box_jitter.py), crop the depth
 with the inference path (shared/data/crop.py ``crop_object``), and label every sampled point object
-or background (shared/data/relabel.py): by the frame's instance mask at the point's pixel (exact), or,
-with ``point_labels="box"``, by the enlarged ground-truth 3D box (the paper's relabelling, for data
-whose masks are missing or not trusted; docs/data-pipeline.md measures how wrong it is). The
+or background (shared/data/relabel.py): by the enlarged ground-truth 3D box (``point_labels="box"``, the
+paper's relabelling and the default model's; docs/data-pipeline.md measures how wrong it is), or by the
+frame's instance mask at the point's pixel (``"mask"``, exact). The
 reconstruction target of the network is the set of points labelled object (``points_cam_m[seg == 1]``;
 in the object frame ``R^T (p - t)``), recomputed after augmentation because augmentation moves them.
 
@@ -52,7 +52,7 @@ class SampleConfig(Config):
 
     crop: CropConfig = field(default_factory=CropConfig)
     jitter: BoxJitterConfig = field(default_factory=BoxJitterConfig)
-    point_labels: Literal["mask", "box"] = "mask"
+    point_labels: Literal["mask", "box"] = "box"
     relabel_margin_m: float = bounded(0.006, ge=0)
     min_visible_pixels: int = bounded(64, ge=0)
     min_labelled_object_points: int = bounded(10, ge=1, former="min_object_points")

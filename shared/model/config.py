@@ -29,9 +29,7 @@ if TYPE_CHECKING:
     from fsnet.shared.model.fsnet import FSNet
 
 EncoderKind = Literal["3dgc", "pointnet"]
-CONFIG_FORMAT_VERSION = 2
-#: Format 1 predates ``EncoderConfig.pool_includes_self``; its models pooled over the point itself.
-_FORMAT_1_ENCODER = {"pool_includes_self": True}
+CONFIG_FORMAT_VERSION = 1
 
 MAX_POINTS = 16384  # n_points, head_points, min_segmented_points: 16x the paper's 1028
 MAX_WIDTH = 4096  # every channel width: 4x the paper's widest layer (1024)
@@ -59,10 +57,10 @@ class EncoderConfig(Config):
     # k; after each pooling k = min(k, N_level // 8), as in the public code
     neighbours: int = bounded(10, ge=1, le=MAX_NEIGHBOURS)
     pool_rate: int = bounded(4, ge=1, le=MAX_POOL_RATE)
-    # a pooled point takes the max over this many nearest points other than itself (the public code)
+    # a pooled point takes the max over this many nearest points other than itself ...
     pool_neighbours: int = bounded(4, ge=1, le=MAX_NEIGHBOURS)
-    # also over the point itself: how models of config format 1 were trained (read back so by from_dict)
-    pool_includes_self: bool = False
+    # ... and over the point itself (True: the shipped model's rule; False: the public code's, docs/model.md)
+    pool_includes_self: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -197,16 +195,11 @@ class FSNetConfig(Config):
 
     @classmethod
     def from_dict(cls, data: Any) -> Self:
-        """The config a model.json's ``config`` object describes (``format_version`` 1 or this code's 2)."""
+        """The config a model.json's ``config`` object describes (``format_version`` must be this code's)."""
         if not isinstance(data, dict):
             raise ValueError(f"FSNetConfig: expected a JSON object, got {type(data).__name__}")
         data = dict(data)
         version = data.pop("format_version", None)
-        if version == 1:
-            encoder = data.get("encoder", {})
-            if isinstance(encoder, dict):
-                data["encoder"] = {**_FORMAT_1_ENCODER, **encoder}
-        elif version != CONFIG_FORMAT_VERSION:
-            raise ValueError(f"model config format_version {version!r}, this code reads 1 and "
-                             f"{CONFIG_FORMAT_VERSION}")
+        if version != CONFIG_FORMAT_VERSION:
+            raise ValueError(f"model config format_version {version!r}, this code reads {CONFIG_FORMAT_VERSION}")
         return super().from_dict(data)

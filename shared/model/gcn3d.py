@@ -148,7 +148,7 @@ def pool_features(features: torch.Tensor, level: GraphLevel, kept: torch.Tensor,
 
     The public code (gcn3d.py ``Pool_layer``) maxes over the ``pool_neighbours`` nearest points
     *other than* the point itself, searched afresh at every pooling; ``include_self`` adds the point
-    (what this project did before the model format 2, shared/model/config.py).
+    (the rule the shipped default model was trained with, ``EncoderConfig.pool_includes_self``).
 
     Args:
         features: (B, N_l, C) at level l.

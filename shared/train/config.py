@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from fsnet.shared.augment.pipeline import AugmentConfig
 from fsnet.shared.config import Config, bounded
@@ -46,9 +47,9 @@ class TrainConfig(Config):
     seed: int = 0
     device: str = "auto"
     bf16: bool = False  # bf16 autocast on CUDA; ignored on the CPU
-    # The pose heads see the ground-truth object points for this many first steps, then the points the
-    # segmentation head marks, as at test time (0: from the start, as the public code does).
-    teacher_mask_steps: int = bounded(0, ge=0)
+    # The points the pose heads train on: the ground-truth object points (teacher forcing), or those the
+    # segmentation head marks, as at test time and in the public code (docs/model.md, "Training recipe").
+    head_mask: Literal["ground_truth", "predicted"] = "ground_truth"
     checkpoint_every: int = bounded(500, ge=1)
     keep_last: int = bounded(3, ge=1)
     log_every: int = bounded(10, ge=1)

@@ -188,9 +188,9 @@ class Trainer:
         autocast = (torch.autocast("cuda", dtype=torch.bfloat16)
                     if self.config.bf16 and self.device.type == "cuda" else contextlib.nullcontext())
         with autocast:
-            # Teacher forcing for the first steps: the pose heads see the ground-truth object points;
-            # then the segmentation head's, as at test time (object_mask=None).
-            teacher = self.step < self.config.teacher_mask_steps
+            # Teacher forcing: the pose heads see the ground-truth object points; or the segmentation
+            # head's, as at test time (object_mask=None).
+            teacher = self.config.head_mask == "ground_truth"
             out = self.ddp(batch["points"], batch["category"], object_mask=batch["seg"] if teacher else None)
             losses = self.model.loss(out, batch)
         self.optimizer.zero_grad(set_to_none=True)

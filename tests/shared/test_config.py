@@ -60,7 +60,7 @@ def test_a_train_config_loads_back_equal_from_its_file(tmp_path, config):
 def test_the_model_config_uses_the_same_loader():
     config = FSNetConfig(n_points=512, head_points=256)
     assert FSNetConfig.from_json(config.to_json()) == config
-    assert config.to_dict()["format_version"] == 2 and config.to_dict()["n_points"] == 512
+    assert config.to_dict()["format_version"] == 1 and config.to_dict()["n_points"] == 512
 
 
 def test_the_shipped_model_json_loads_and_agrees_with_its_crop():
@@ -125,14 +125,3 @@ def test_a_field_under_both_its_former_and_its_current_name_is_refused():
     both = {**SampleConfig().to_dict(), "min_object_points": 3}
     with pytest.raises(ValueError, match="former and its current name: min_object_points/min_labelled_object_points"):
         SampleConfig.from_dict(both)
-
-
-def test_a_format_1_model_config_reads_back_with_the_pooling_it_was_trained_with():
-    """Format 1 predates ``pool_includes_self``: those models pooled over the point itself."""
-    saved = preset_config("cpu").to_dict()
-    saved["format_version"] = 1
-    del saved["encoder"]["pool_includes_self"]
-    assert FSNetConfig.from_dict(saved).encoder.pool_includes_self is True
-    assert FSNetConfig.from_dict(preset_config("cpu").to_dict()).encoder.pool_includes_self is False
-    with pytest.raises(ValueError, match="format_version 3"):
-        FSNetConfig.from_dict({**preset_config("cpu").to_dict(), "format_version": 3})

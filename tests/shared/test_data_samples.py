@@ -31,6 +31,7 @@ from fsnet.shared.messages.frame import make_frame
 CAMERA = Intrinsics(fx=295.5, fy=295.08, cx=161.26, cy=122.06, width=320, height=240)
 CONFIG = SampleConfig()
 BOX_LABELS = SampleConfig(point_labels="box")
+MASK_LABELS = SampleConfig(point_labels="mask")
 
 
 @pytest.fixture(scope="module")
@@ -87,17 +88,18 @@ def test_relabelling_marks_the_background_a_jittered_box_adds(frames):
     assert ((by_mask == 0) & (sample.seg == 0)).sum() > 0.9 * (by_mask == 0).sum()
 
 
-def test_samples_are_labelled_by_the_instance_mask_by_default(frames):
+def test_mask_labels_are_the_instance_mask_and_box_labels_the_default(frames):
+    assert CONFIG.point_labels == "box"
     n_samples = differ = 0
     for frame in frames:
-        by_mask = samples_from_frame(frame, CONFIG, np.random.default_rng(1))
-        by_box = samples_from_frame(frame, BOX_LABELS, np.random.default_rng(1))
+        by_mask = samples_from_frame(frame, MASK_LABELS, np.random.default_rng(1))
+        by_box = samples_from_frame(frame, CONFIG, np.random.default_rng(1))
         for mask_sample, box_sample in zip(by_mask, by_box, strict=True):
             truth = mask_labels(frame.mask, mask_sample.pixels_vu, mask_sample.instance_id)
             np.testing.assert_array_equal(mask_sample.seg, truth)
             differ += int((box_sample.seg != truth).sum())  # same draws, so the same points
             n_samples += 1
-    assert n_samples >= 8 and differ > 0  # the label sources differ here, so the default is the mask's
+    assert n_samples >= 8 and differ > 0  # the label sources differ on these frames
 
 
 def test_box_labels_match_an_explicit_point_in_box_check():

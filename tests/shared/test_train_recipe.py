@@ -47,9 +47,9 @@ def test_a_run_with_head_rates_resumes_exactly(tmp_path, frames):  # noqa: F811
     assert rates[0] == pytest.approx(rates[-1])  # one schedule, scaled per head
 
 
-@pytest.mark.parametrize("teacher_steps", [0, 2, 5])
-def test_the_pose_heads_see_ground_truth_points_only_for_the_teacher_steps(tmp_path, frames, teacher_steps):  # noqa: F811
-    config, source = small_run(frames, steps=3, teacher_mask_steps=teacher_steps)
+@pytest.mark.parametrize("head_mask", ["ground_truth", "predicted"])
+def test_the_pose_heads_see_the_points_their_setting_names(tmp_path, frames, head_mask):  # noqa: F811
+    config, source = small_run(frames, steps=2, head_mask=head_mask)
     trainer = Trainer(config, preset_config("cpu"), source, tmp_path, CPU, show_progress=False)
     masks: list[bool] = []
     train_step = trainer._train_step
@@ -68,4 +68,4 @@ def test_the_pose_heads_see_ground_truth_points_only_for_the_teacher_steps(tmp_p
 
     trainer._train_step = step
     trainer.run()
-    assert masks == [s < teacher_steps for s in range(3)]
+    assert masks == [head_mask == "ground_truth"] * 2

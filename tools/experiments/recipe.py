@@ -9,7 +9,7 @@ switches on one change:
   (``EncoderConfig.pool_includes_self=False``).
 - **mask labels**: points labelled by the rendered instance mask (``SampleConfig.point_labels="mask"``).
 - **predicted mask**: the pose heads work on the points the segmentation head marks from the first
-  step, as at test time and in the public code (``TrainConfig.teacher_mask_steps=0``).
+  step, as at test time and in the public code (``TrainConfig.head_mask="predicted"``).
 - **head rates**: the public code's per-head learning rates, rotation x20 and residual network x10
   (``OptimConfig.rotation_lr_scale``, ``residual_lr_scale``).
 - **halving**: the paper's schedule, the rate halved at every fifth of the run (5 stages; the public
@@ -72,7 +72,7 @@ class RecipeRow:
             optim = dataclasses.replace(optim, lr_decay=0.25, lr_decay_every=budget.lr_decay_every)
         sample = dataclasses.replace(train.sample, point_labels="mask" if self.mask_labels else "box")
         return dataclasses.replace(train, optim=optim, sample=sample,
-                                   teacher_mask_steps=0 if self.predicted_mask else budget.steps)
+                                   head_mask="predicted" if self.predicted_mask else "ground_truth")
 
 
 # In the order they run: the two ends first, then the single changes, the riskiest first.

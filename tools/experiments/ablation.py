@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 from fsnet.shared.model.config import FSNetConfig, RotationConfig
 from fsnet.tools.experiments.config import Budget, ExperimentSettings, RunSpec
-from fsnet.tools.experiments.figures import figure, format_value, mean_std
+from fsnet.tools.experiments.figures import format_value, mean_std, runs_by_row, values_on_test
 from fsnet.tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
 from fsnet.tools.experiments.runner import RunResult, run_specs
 
@@ -98,28 +98,18 @@ def plan(budget: Budget) -> list[RunSpec]:
     return specs
 
 
-def _values(runs: list[RunResult], group: str, key: str) -> list[float | None]:
-    return [figure(r.figures["test"], None, group, key) for r in runs]
-
-
-def _grouped(results: dict[str, RunResult]) -> dict[str, list[RunResult]]:
-    out: dict[str, list[RunResult]] = {}
-    for r in results.values():
-        out.setdefault(r.tags["row"], []).append(r)
-    return out
-
-
 def render_tables(results: dict[str, RunResult]) -> str:
-    grouped = _grouped(results)
+    grouped = runs_by_row(results.values())
     mark = {True: "✓", False: "×"}
     rows = []
     for row in ROWS:
         runs = grouped.get(row.key)
         if not runs:
             continue
-        cells = [format_value(*mean_std(_values(runs, "accuracy", k))[:2], scale=100.0, digits=1) for k, _ in METRICS]
-        rot = format_value(*mean_std(_values(runs, "errors", "rot_err_deg_mean"))[:2], digits=1)
-        trans = format_value(*mean_std(_values(runs, "errors", "trans_err_cm_mean"))[:2], digits=2)
+        cells = [format_value(*mean_std(values_on_test(runs, None, "accuracy", k))[:2], scale=100.0, digits=1)
+                 for k, _ in METRICS]
+        rot = format_value(*mean_std(values_on_test(runs, None, "errors", "rot_err_deg_mean"))[:2], digits=1)
+        trans = format_value(*mean_std(values_on_test(runs, None, "errors", "trans_err_cm_mean"))[:2], digits=2)
         rows.append([row.label, mark[row.gcn], mark[row.deform], mark[row.opr], mark[row.fvr], mark[row.residual],
                      *cells, rot, trans, len(runs)])
     table = markdown_table(["Method", "3DGC", "DEF", "OPR", "FVR", "residual", *[h for _, h in METRICS],
@@ -130,8 +120,8 @@ def render_tables(results: dict[str, RunResult]) -> str:
             continue
         cells = []
         for key, _ in (("iou50", ""), ("10deg5cm", ""), ("5deg5cm", "")):
-            a, _, _ = mean_std(_values(grouped[on], "accuracy", key))
-            b, _, _ = mean_std(_values(grouped[off], "accuracy", key))
+            a, _, _ = mean_std(values_on_test(grouped[on], None, "accuracy", key))
+            b, _, _ = mean_std(values_on_test(grouped[off], None, "accuracy", key))
             cells.append("-" if a is None or b is None else f"{100 * (a - b):+.1f}")
         deltas.append([switch, f"{on} − {off}", *cells])
     text = "## Ablation studies (test split, accuracy in %, mean ± std over seeds)\n\n" + table
@@ -142,7 +132,7 @@ def render_tables(results: dict[str, RunResult]) -> str:
 
 
 def plot(results: dict[str, RunResult]):
-    grouped = _grouped(results)
+    grouped = runs_by_row(results.values())
     rows = [r for r in ROWS if r.key in grouped]
     fig, axes = new_figure(1, width_per_panel=max(7.0, 1.1 * len(rows) + 2), height=4.6)
     ax = axes[0]
@@ -151,7 +141,7 @@ def plot(results: dict[str, RunResult]):
     for j, key in enumerate(PLOTTED):
         means, errs = [], []
         for row in rows:
-            m, s, _ = mean_std(_values(grouped[row.key], "accuracy", key))
+            m, s, _ = mean_std(values_on_test(grouped[row.key], None, "accuracy", key))
             means.append(math.nan if m is None else 100 * m)
             errs.append(0.0 if s is None else 100 * s)
         xs = [i + (j - (len(PLOTTED) - 1) / 2) * width for i in range(len(rows))]

@@ -9,8 +9,11 @@ curve. Metrics are the exact-IoU ones; "mean" is the unweighted mean over the ca
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from fsnet.tools.experiments.runner import RunResult
 
 #: Operating points the evaluation does not tabulate, recomputed from the objects.
 EXTRA_IOU: dict[str, float] = {"iou90": 0.90}
@@ -69,6 +72,19 @@ def figure(figures: dict[str, Any], category: str | None, group: str, key: str) 
     if block is None:
         return None
     return block[group].get(key)
+
+
+def runs_by_row(results: Iterable[RunResult]) -> dict[str, list[RunResult]]:
+    """Finished runs grouped by their ``row`` tag (the seeds of one table row together)."""
+    out: dict[str, list[RunResult]] = {}
+    for r in results:
+        out.setdefault(r.tags["row"], []).append(r)
+    return out
+
+
+def values_on_test(runs: Sequence[RunResult], category: str | None, group: str, key: str) -> list[float | None]:
+    """``figure(...)`` of every run's test split, one per run (None where it lacks the number)."""
+    return [figure(r.figures["test"], category, group, key) for r in runs]
 
 
 def mean_std(values: Sequence[float | None]) -> tuple[float | None, float | None, int]:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from fsnet.shared.model.config import FSNetConfig
 from fsnet.shared.train.config import TrainConfig
 from fsnet.tools.experiments.config import Budget, ExperimentSettings, RunSpec
-from fsnet.tools.experiments.figures import figure, format_value, mean_std
+from fsnet.tools.experiments.figures import format_value, mean_std, runs_by_row, values_on_test
 from fsnet.tools.experiments.report import ExperimentReport, markdown_table, new_figure, write_report
 from fsnet.tools.experiments.runner import RunResult, run_specs
 
@@ -109,30 +109,19 @@ def plan(budget: Budget) -> list[RunSpec]:
     return specs
 
 
-def _values(runs: list[RunResult], category: str | None, group: str, key: str) -> list[float | None]:
-    return [figure(r.figures["test"], category, group, key) for r in runs]
-
-
-def _grouped(results: dict[str, RunResult]) -> dict[str, list[RunResult]]:
-    out: dict[str, list[RunResult]] = {}
-    for r in results.values():
-        out.setdefault(r.tags["row"], []).append(r)
-    return out
-
-
 def render_tables(results: dict[str, RunResult]) -> str:
-    grouped = _grouped(results)
+    grouped = runs_by_row(results.values())
     rows = []
     for row in ROWS:
         runs = grouped.get(row.key)
         if not runs:
             continue
-        cells = [format_value(*mean_std(_values(runs, None, "accuracy", k))[:2], scale=100.0, digits=1)
+        cells = [format_value(*mean_std(values_on_test(runs, None, "accuracy", k))[:2], scale=100.0, digits=1)
                  for k, _ in METRICS]
-        focus = [format_value(mean_std(_values(runs, c, "accuracy", "10deg5cm"))[0], scale=100.0, digits=1)
+        focus = [format_value(mean_std(values_on_test(runs, c, "accuracy", "10deg5cm"))[0], scale=100.0, digits=1)
                  for c in FOCUS_CATEGORIES]
-        rot = format_value(*mean_std(_values(runs, None, "errors", "rot_err_deg_mean"))[:2], digits=2)
-        trans = format_value(*mean_std(_values(runs, None, "errors", "trans_err_cm_mean"))[:2], digits=2)
+        rot = format_value(*mean_std(values_on_test(runs, None, "errors", "rot_err_deg_mean"))[:2], digits=2)
+        trans = format_value(*mean_std(values_on_test(runs, None, "errors", "trans_err_cm_mean"))[:2], digits=2)
         rows.append([row.label, *cells, *focus, rot, trans, len(runs)])
     headers = ["recipe", *[h for _, h in METRICS], *[f"{c} 10°5cm" for c in FOCUS_CATEGORIES],
                "rot. error (°)", "trans. error (cm)", "seeds"]
@@ -141,14 +130,14 @@ def render_tables(results: dict[str, RunResult]) -> str:
 
 
 def plot(results: dict[str, RunResult]):
-    grouped = _grouped(results)
+    grouped = runs_by_row(results.values())
     rows = [r for r in ROWS if r.key in grouped]
     fig, axes = new_figure(1, width_per_panel=max(7.0, 1.0 * len(rows) + 2), height=4.6)
     ax = axes[0]
     keys = ("10deg5cm", "5deg5cm")
     width = 0.8 / len(keys)
     for j, key in enumerate(keys):
-        means = [100 * (mean_std(_values(grouped[r.key], None, "accuracy", key))[0] or 0.0) for r in rows]
+        means = [100 * (mean_std(values_on_test(grouped[r.key], None, "accuracy", key))[0] or 0.0) for r in rows]
         xs = [i + (j - (len(keys) - 1) / 2) * width for i in range(len(rows))]
         ax.bar(xs, means, width, label=dict(METRICS)[key], color=f"C{j}")
     ax.set_xticks(range(len(rows)))

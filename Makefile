@@ -4,7 +4,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
-TORCH_VERSION := 2.13.0
+TORCH_VERSION := 2.14.1
+TORCHVISION_VERSION := 0.29.1
 STAMP_RUN := $(VENV)/.installed-run
 STAMP_DEV := $(VENV)/.installed-dev
 RUN_ARGS ?=
@@ -24,10 +25,12 @@ $(PY):
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
 
-# torch first, pinned: on machines without CUDA this takes the CPU build; an unpinned torch
-# pulled in by another package would download a multi-GB CUDA build.
-$(STAMP_RUN): pyproject.toml setup.py | $(PY)
-	$(PIP) install --quiet torch==$(TORCH_VERSION)
+# torch and torchvision first, pinned as a matching pair: torchvision's operators (NMS) are built
+# against one torch release, and an unpinned pair pulled in by another package would download
+# several GB. The development machines hold this pair on local disk (a CUDA build that also runs
+# on the CPU); torchvision builds for the CPU-only torch wheel are not published on PyPI.
+$(STAMP_RUN): pyproject.toml setup.py Makefile | $(PY)
+	$(PIP) install --quiet torch==$(TORCH_VERSION) torchvision==$(TORCHVISION_VERSION)
 	$(PIP) install --quiet -e .
 	touch $@
 

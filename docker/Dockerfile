@@ -17,11 +17,14 @@ RUN apt-get update \
 COPY docker/10_nvidia.json /usr/share/glvnd/egl_vendor.d/10_nvidia.json
 
 FROM base AS deps
-ARG TORCH_VERSION=2.13.0
+ARG TORCH_VERSION=2.14.1
+ARG TORCHVISION_VERSION=0.29.1
 ARG TORCH_INDEX_URL=""
-# torch first, in its own layer: it is by far the largest and changes least often.
-RUN if [ -n "$TORCH_INDEX_URL" ]; then pip install --index-url "$TORCH_INDEX_URL" torch==${TORCH_VERSION}; \
-    else pip install torch==${TORCH_VERSION}; fi
+# torch and torchvision first, a matching pair in their own layer: by far the largest, and the least
+# often changed.
+RUN if [ -n "$TORCH_INDEX_URL" ]; then \
+      pip install --index-url "$TORCH_INDEX_URL" torch==${TORCH_VERSION} torchvision==${TORCHVISION_VERSION}; \
+    else pip install torch==${TORCH_VERSION} torchvision==${TORCHVISION_VERSION}; fi
 COPY pyproject.toml README.md /src/
 # Install only the dependencies (from pyproject.toml) so that code changes do not rebuild this layer.
 RUN python - <<'PY'

@@ -15,6 +15,7 @@ from fsnet.services.render import cli as render_cli
 from fsnet.services.render.settings import DatasetSettings, RenderSettings
 from fsnet.services.settings_cli import settings_command
 from fsnet.services.train import cli as train_cli
+from fsnet.services.train.detector_settings import DetectorTrainSettings
 from fsnet.services.train.settings import TrainSettings
 from fsnet.services.up import UpSettings
 from fsnet.shared.transport.settings import RouterSettings, ZenohSettings
@@ -46,6 +47,7 @@ def up(settings: UpSettings) -> None:
 # The commands whose flags are their settings' fields (services/settings_cli.py).
 settings_command(app, "render", RenderSettings, render_cli.render)
 settings_command(app, "train", TrainSettings, train_cli.train)
+settings_command(app, "train-detector", DetectorTrainSettings, train_cli.train_detector)
 settings_command(app, "dataset", DatasetSettings, render_cli.dataset)
 settings_command(app, "serve", InferSettings, infer_cli.serve)
 settings_command(app, "watch", ZenohSettings, infer_cli.watch)

@@ -76,6 +76,18 @@ class Config:
             raise ValueError(f"{path}: {e}") from None
 
 
+def config_field(cls: type, name: str, description: str) -> Any:
+    """A pydantic ``Field`` for a setting that fills ``cls.name``: the config field's default and range,
+    so a flag's help and check say what the config says, declared once, in the config."""
+    import pydantic
+
+    spec = next((f for f in dataclasses.fields(cls) if f.name == name), None)
+    if spec is None or spec.default is dataclasses.MISSING:
+        raise TypeError(f"{cls.__name__}.{name} is not a config field with a default")
+    ge, gt, le, lt = spec.metadata.get(_BOUNDS, (None, None, None, None))
+    return pydantic.Field(default=spec.default, ge=ge, gt=gt, le=le, lt=lt, description=description)
+
+
 def validate(config: Any) -> None:
     """Raise ``ValueError`` naming the first field of ``config`` out of its declared range or ``Literal``."""
     name = type(config).__name__

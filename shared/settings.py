@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any, TypeVar
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
 
-from pydantic import ValidationError
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import AfterValidator, BeforeValidator, ValidationError
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 S = TypeVar("S", bound=BaseSettings)
 
@@ -14,6 +15,32 @@ class FsnetSettings(BaseSettings):
     """Base of every service's settings: fields read ``FSNET_<FIELD>`` from the environment."""
 
     model_config = SettingsConfigDict(env_prefix="FSNET_", extra="forbid", frozen=True)
+
+
+def _split_paths(value: object) -> object:
+    if isinstance(value, str):
+        return [Path(p.strip()) for p in value.split(",") if p.strip()]
+    return value
+
+
+def _folders_exist(value: list[Path]) -> list[Path]:
+    for path in value:
+        if not path.is_dir():
+            raise ValueError(f"dataset folder {str(path)!r} does not exist")
+    return value
+
+
+def _device_name(value: str) -> str:
+    if value != "auto" and not (value == "cpu" or value.startswith("cuda")):
+        raise ValueError(f"device {value!r}: use auto, cpu, cuda or cuda:N")
+    return value
+
+
+#: A torch device for a command: ``auto`` (CUDA when there is one), ``cpu``, ``cuda`` or ``cuda:N``.
+DeviceName = Annotated[str, AfterValidator(_device_name)]
+
+#: A repeatable flag of existing dataset folders, comma-separated in the environment.
+DatasetFolders = Annotated[list[Path], NoDecode, BeforeValidator(_split_paths), AfterValidator(_folders_exist)]
 
 
 def env_var(cls: type[BaseSettings], field: str) -> str:

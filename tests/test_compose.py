@@ -156,7 +156,11 @@ def test_model_announcements_are_signed_with_keys_from_the_env_file():
 def test_dockerfile_is_non_root_and_installs_from_pyproject():
     text = (ROOT / "docker" / "Dockerfile").read_text()
     assert "USER fsnet" in text and "pyproject.toml" in text and "torch==${TORCH_VERSION}" in text
-    assert "ARG TORCH_VERSION=2.13.0" in text
+    assert "torchvision==${TORCHVISION_VERSION}" in text
+    makefile = (ROOT / "Makefile").read_text()
+    for name in ("TORCH_VERSION", "TORCHVISION_VERSION"):  # the image installs the pair `make` installs
+        pinned = re.search(rf"^{name} := (\S+)$", makefile, re.M).group(1)
+        assert f"ARG {name}={pinned}" in text, name
 
 
 @pytest.mark.skipif(shutil.which("docker") is None or subprocess.run(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from fsnet.services.errors import fail
+from fsnet.services.train.detector_settings import DetectorTrainSettings
 from fsnet.services.train.settings import TrainSettings
 
 
@@ -22,4 +23,31 @@ def train(settings: TrainSettings) -> None:
     typer.echo(f"step {result.step}, loss {result.final_loss:.4f}, {result.samples_per_s:.1f} samples/s, "
                f"checkpoint {result.last_checkpoint.path if result.last_checkpoint else '-'}{failures}")
     if not result.final_saved:
+        raise fail(f"the checkpoint of step {result.step} could not be written (see the log above)", code=3)
+
+
+def train_detector(settings: DetectorTrainSettings) -> None:
+    """Train the 2D detector of the six categories on BOP frames, from scratch (docs/detection.md)."""
+    import torch
+
+    from fsnet.shared.bop.reader import load_category_map
+    from fsnet.shared.detection.checkpoint import DetectorCheckpointError
+    from fsnet.shared.detection.train import DetectorTrainer
+    from fsnet.shared.pipeline.signals import stop_event_on_signals
+    from fsnet.shared.train.distributed import pick_device
+    from fsnet.shared.train.loop import RunExistsError
+
+    if settings.torch_threads:
+        torch.set_num_threads(settings.torch_threads)
+    try:
+        category_map = load_category_map(settings.category_map) if settings.category_map else None
+        trainer = DetectorTrainer(settings.train_config(), settings.data, settings.out, resume=settings.resume,
+                                  device=pick_device(settings.device), category_map=category_map)
+        result = trainer.run(stop_event_on_signals())
+    except (RunExistsError, DetectorCheckpointError, FileNotFoundError, ValueError) as e:
+        raise fail(str(e), code=3) from None
+    saved = result.last_checkpoint
+    typer.echo(f"step {result.step}, loss {result.final_loss:.4f}, {result.images_per_s:.1f} images/s, "
+               f"checkpoint {saved.path if saved else '-'}")
+    if saved is None or saved.step != result.step:
         raise fail(f"the checkpoint of step {result.step} could not be written (see the log above)", code=3)

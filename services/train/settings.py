@@ -3,21 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Literal
 
 from pydantic import Field, SecretStr, field_validator, model_validator
-from pydantic_settings import NoDecode
 
 from fsnet.shared.messages.keys import check_key_chunk
 from fsnet.shared.security import SigningKey
+from fsnet.shared.settings import DatasetFolders, DeviceName
 from fsnet.shared.transport.settings import ZenohSettings
 
 
 class TrainSettings(ZenohSettings):
     preset: Literal["cpu", "paper"] = Field(default="cpu", description="network preset")
     out: Path = Field(default=Path("runs/train"), description="run folder: checkpoints, metrics, plots")
-    data: Annotated[list[Path], NoDecode] = Field(default_factory=list,
-                                                  description="BOP dataset folders to train on")
+    data: DatasetFolders = Field(default_factory=list, description="BOP dataset folders to train on")
     val_data: Path | None = Field(default=None, description="BOP dataset folder for periodic validation")
     subscribe: str | None = Field(default=None, description="zenoh key of live frames, e.g. fsnet/frames/**")
     steps: int = Field(default=1000, ge=1, description="total training steps, a resumed run's earlier ones included")
@@ -26,7 +25,7 @@ class TrainSettings(ZenohSettings):
         "peak learning rate (default: the preset's; with --init-from, its fine-tuning rate, docs/training.md)"))
     lr_decay_every: int | None = Field(default=None, ge=1, description=(
         "steps between learning-rate drops (default: the preset's)"))
-    device: str = Field(default="auto", description="auto, cpu, cuda or cuda:N")
+    device: DeviceName = Field(default="auto", description="auto, cpu, cuda or cuda:N")
     bf16: bool = Field(default=False, description="bf16 autocast on CUDA")
     seed: int = Field(default=0, ge=0, description="seed of weights, sampling and augmentation")
     resume: bool = Field(default=False, description="continue the run in --out from its last checkpoint")
@@ -54,21 +53,6 @@ class TrainSettings(ZenohSettings):
     torch_threads: int | None = Field(default=None, ge=1, le=256, description=(
         "torch intra-op threads; on a small CPU shared with renderers 1 is fastest (docs/training.md)"))
 
-    @field_validator("data", mode="before")
-    @classmethod
-    def _split_data(cls, value: object) -> object:
-        if isinstance(value, str):
-            return [Path(p.strip()) for p in value.split(",") if p.strip()]
-        return value
-
-    @field_validator("data")
-    @classmethod
-    def _datasets_exist(cls, value: list[Path]) -> list[Path]:
-        for path in value:
-            if not path.is_dir():
-                raise ValueError(f"dataset folder {str(path)!r} does not exist")
-        return value
-
     @field_validator("val_data", "init_from", "gate_data", "gate_baseline")
     @classmethod
     def _paths_exist(cls, value: Path | None) -> Path | None:
@@ -91,13 +75,6 @@ class TrainSettings(ZenohSettings):
     @property
     def signing_key(self) -> SigningKey | None:
         return SigningKey.from_base64(self.model_signing_key.get_secret_value()) if self.model_signing_key else None
-
-    @field_validator("device")
-    @classmethod
-    def _device(cls, value: str) -> str:
-        if value != "auto" and not (value == "cpu" or value.startswith("cuda")):
-            raise ValueError(f"device {value!r}: use auto, cpu, cuda or cuda:N")
-        return value
 
     @model_validator(mode="after")
     def _has_a_source(self) -> TrainSettings:

@@ -3,6 +3,6 @@
 Layout and units: shared/bop/layout.py and docs/rendering.md.
 """
 
-from fsnet.shared.bop.reader import BopReader, ObjectMapping, load_category_map, read_bop_frames
+from fsnet.shared.bop.reader import BopReader, ObjectMapping, bop_readers, load_category_map, read_bop_frames
 
-__all__ = ["BopReader", "ObjectMapping", "load_category_map", "read_bop_frames"]
+__all__ = ["BopReader", "ObjectMapping", "bop_readers", "load_category_map", "read_bop_frames"]

@@ -216,16 +216,13 @@ class BopReader:
             visible_pixels=int(np.count_nonzero(visible)), handle_visible=handle_visible)
 
 
-
-
-
 def _is_split_dir(path: Path) -> bool:
     return any(p.is_dir() and p.name.isdigit() for p in path.iterdir())
 
 
-def read_bop_frames(path: Path, split: str | None = None,
-                    category_map: Mapping[int, ObjectMapping] | None = None) -> Iterator[Frame]:
-    """Every frame of a BOP dataset, in (split, scene, image) order.
+def bop_readers(path: Path, split: str | None = None,
+                category_map: Mapping[int, ObjectMapping] | None = None) -> list[BopReader]:
+    """A :class:`BopReader` for each split of a BOP dataset, in split-name order.
 
     Args:
         path: a dataset folder, or one split folder inside it.
@@ -237,13 +234,19 @@ def read_bop_frames(path: Path, split: str | None = None,
     if not path.is_dir():
         raise FileNotFoundError(f"BOP dataset folder {path} does not exist")
     if _is_split_dir(path):
-        readers = [BopReader(path.parent, path.name, category_map, source_id=f"bop-{path.name}")]
-    else:
-        names = [split] if split is not None else sorted(
-            p.name for p in path.iterdir() if p.is_dir() and p.name != layout.MODELS_DIR and _is_split_dir(p))
-        if not names:
-            raise ValueError(f"{path} holds no BOP split folder with scenes")
-        readers = [BopReader(path, name, category_map, source_id=f"bop-{name}") for name in names]
-    for reader in readers:
+        return [BopReader(path.parent, path.name, category_map, source_id=f"bop-{path.name}")]
+    names = [split] if split is not None else sorted(
+        p.name for p in path.iterdir() if p.is_dir() and p.name != layout.MODELS_DIR and _is_split_dir(p))
+    if not names:
+        raise ValueError(f"{path} holds no BOP split folder with scenes")
+    return [BopReader(path, name, category_map, source_id=f"bop-{name}") for name in names]
+
+
+def read_bop_frames(path: Path, split: str | None = None,
+                    category_map: Mapping[int, ObjectMapping] | None = None) -> Iterator[Frame]:
+    """Every frame of a BOP dataset, in (split, scene, image) order (arguments as :func:`bop_readers`)."""
+    for reader in bop_readers(path, split, category_map):
         yield from reader
-__all__ = ["BopReader", "ObjectMapping", "load_category_map", "read_bop_frames"]
+
+
+__all__ = ["BopReader", "ObjectMapping", "bop_readers", "load_category_map", "read_bop_frames"]

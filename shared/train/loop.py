@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -72,6 +73,32 @@ def check_new_run(run_dir: Path) -> None:
     """
     if (run_dir / CHECKPOINTS_DIR).exists() or (run_dir / METRICS_CSV).exists():
         raise RunExistsError(f"{run_dir} already holds a run: pass --resume to continue it, or choose a new --out")
+
+
+def write_run_checkpoint(run_dir: Path, step: int, model: torch.nn.Module, description: dict[str, Any],
+                         optimizer: torch.optim.Optimizer, train_state: dict[str, Any], keep_last: int,
+                         metrics: MetricsLog | None,
+                         on_checkpoint: Callable[[SavedCheckpoint], None] | None) -> SavedCheckpoint | None:
+    """Write a run's checkpoint atomically, redraw its loss plot and call ``on_checkpoint``.
+
+    A failed write is logged and returns None, and a failing hook is logged: a full disk or a lost
+    zenoh peer must not end a run that can still save its next checkpoint.
+    """
+    try:
+        saved = save_checkpoint(run_dir, step, model.state_dict(), description, optimizer, train_state,
+                                keep_last=keep_last)
+    except OSError as e:
+        log.error("checkpoint of step %d not written (%s); training goes on, LATEST stays %s",
+                  step, e, latest_checkpoint(run_dir))
+        return None
+    if metrics is not None:
+        plot_losses(run_dir, metrics.read())
+    if on_checkpoint is not None:
+        try:
+            on_checkpoint(saved)
+        except Exception:
+            log.exception("on_checkpoint hook failed for %s", saved.path)
+    return saved
 
 
 class Trainer:
@@ -234,20 +261,10 @@ class Trainer:
         # The crop travels with the weights: inference must sample objects exactly as training did.
         description = model_json(self.model, step=self.step, run=self.run_dir.name,
                                  crop=self.config.sample.crop.to_dict())
-        try:
-            saved = save_checkpoint(self.run_dir, self.step, self.model.state_dict(), description,
-                                    self.optimizer, train_state, keep_last=self.config.keep_last)
-        except OSError as e:
+        saved = write_run_checkpoint(self.run_dir, self.step, self.model, description, self.optimizer, train_state,
+                                     self.config.keep_last, self.metrics, self.on_checkpoint)
+        if saved is None:
             self.checkpoint_failures += 1
-            log.error("checkpoint of step %d not written (%s); %d failed so far; training goes on, LATEST stays %s",
-                      self.step, e, self.checkpoint_failures, latest_checkpoint(self.run_dir))
-            return None
-        self.last_checkpoint = saved
-        if self.metrics is not None:
-            plot_losses(self.run_dir, self.metrics.read())
-        if self.on_checkpoint is not None:
-            try:
-                self.on_checkpoint(saved)
-            except Exception:
-                log.exception("on_checkpoint hook failed for %s", saved.path)
+        else:
+            self.last_checkpoint = saved
         return saved

@@ -35,6 +35,7 @@ def samples(tmp_path_factory) -> dict[str, tuple[Any, Any]]:
     for name in ("data_a", "data_b", "val", "meshes", "ckpt"):
         (root / name).mkdir()
     (root / "zenoh.json5").write_text("{}")
+    (root / "categories.json").write_text('{"1": "can"}')
     verify = generate_keypair()[1].to_base64()
     return {
         "out": (str(root / "out"), root / "out"),
@@ -48,6 +49,7 @@ def samples(tmp_path_factory) -> dict[str, tuple[Any, Any]]:
         "runs_dir": (str(root / "runs"), root / "runs"),
         "models_dir": (str(root / "models"), root / "models"),
         "zenoh_config": (str(root / "zenoh.json5"), root / "zenoh.json5"),
+        "category_map": (str(root / "categories.json"), root / "categories.json"),
         "zenoh_connect": (["tcp/127.0.0.1:7001", "tcp/127.0.0.1:7002"], ["tcp/127.0.0.1:7001", "tcp/127.0.0.1:7002"]),
         "zenoh_listen": (["tcp/127.0.0.1:7003"], ["tcp/127.0.0.1:7003"]),
         "up.zenoh_listen": ("tcp/127.0.0.1:7004", "tcp/127.0.0.1:7004"),  # the one router endpoint
@@ -64,7 +66,8 @@ def samples(tmp_path_factory) -> dict[str, tuple[Any, Any]]:
 
 
 #: Settings every run of a command needs besides the one under test (the trainer needs a source of data).
-BASE_ENV = {"train": {"FSNET_SUBSCRIBE": "fsnet/frames/**"}, "dataset": {"FSNET_OUT": "unused-dataset"}}
+BASE_ENV = {"train": {"FSNET_SUBSCRIBE": "fsnet/frames/**"}, "dataset": {"FSNET_OUT": "unused-dataset"},
+            "train-detector": {"FSNET_DATA": "."}}
 
 
 def _bounds(info: FieldInfo) -> tuple[float, float]:

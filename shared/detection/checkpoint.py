@@ -1,0 +1,99 @@
+"""Detector folders: ``model.safetensors`` + ``model.json``, the same two files as a pose model's.
+
+``model.json`` of a detector::
+
+    {"format": "fsnet-detector", "format_version": 1, "kind": "detector",
+     "config": <DetectorConfig>, "categories": [...], "code_version": "...", "metadata": {...}}
+
+``kind`` tells a detector folder from a pose model folder (whose ``model.json`` has none and reads as
+``"pose"``) wherever one may be handed the other: a server's model directory, an announcement. A
+training checkpoint folder (``runs/<name>/checkpoints/step-XXXXXX``) holds the same two files, so
+:func:`load_detector` reads it directly, and a run folder (its newest checkpoint). Nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file
+from torchvision.models.detection import FCOS
+
+import fsnet.shared
+from fsnet.shared.detection.config import DetectorConfig
+from fsnet.shared.detection.model import build_detector
+from fsnet.shared.messages.model import MAX_WEIGHTS_BYTES
+from fsnet.shared.model.checkpoint import MODEL_JSON, MODEL_WEIGHTS
+from fsnet.shared.train.checkpoint import CHECKPOINTS_DIR, latest_checkpoint
+
+FORMAT = "fsnet-detector"
+FORMAT_VERSION = 1
+KIND = "detector"
+
+
+class DetectorCheckpointError(ValueError):
+    """A detector folder that is missing, malformed, or does not fit the network it describes."""
+
+
+def model_kind(description: dict[str, Any]) -> str:
+    """``"detector"`` or ``"pose"``: what a ``model.json`` describes."""
+    return str(description.get("kind", "pose"))
+
+
+def detector_json(config: DetectorConfig, **metadata: Any) -> dict[str, Any]:
+    return {"format": FORMAT, "format_version": FORMAT_VERSION, "kind": KIND, "config": config.to_dict(),
+            "categories": list(config.categories), "code_version": fsnet.shared.__version__, "metadata": metadata}
+
+
+def config_from_detector_json(description: Any, source: str) -> DetectorConfig:
+    """The network config of a detector ``model.json`` (``DetectorCheckpointError`` naming ``source``)."""
+    if not isinstance(description, dict) or model_kind(description) != KIND:
+        kind = model_kind(description) if isinstance(description, dict) else type(description).__name__
+        raise DetectorCheckpointError(f"{source} is not a detector (its model.json describes a {kind} model)")
+    if description.get("format") != FORMAT or description.get("format_version") != FORMAT_VERSION:
+        raise DetectorCheckpointError(f"{source}: detector format {description.get('format')!r} version "
+                                      f"{description.get('format_version')!r}, this code reads {FORMAT!r} "
+                                      f"version {FORMAT_VERSION}")
+    try:
+        return DetectorConfig.from_dict(description.get("config"))
+    except ValueError as e:
+        raise DetectorCheckpointError(f"{source}: {e}") from None
+
+
+def _folder(path: Path) -> Path:
+    if (path / CHECKPOINTS_DIR).is_dir():  # a run folder: its newest complete checkpoint
+        return latest_checkpoint(path) or path
+    return path
+
+
+def load_detector(path: str | Path, device: str | torch.device = "cpu") -> tuple[FCOS, dict[str, Any]]:
+    """The detector in a folder, in eval mode on ``device``, and its ``model.json``.
+
+    Raises:
+        DetectorCheckpointError: the folder lacks a file, its JSON or weights are malformed, it holds a
+            pose model, or the weights are not exactly the tensors of the network its config describes.
+    """
+    folder = _folder(Path(path))
+    weights, description_file = folder / MODEL_WEIGHTS, folder / MODEL_JSON
+    if not (weights.is_file() and description_file.is_file()):
+        raise DetectorCheckpointError(f"{folder} is not a detector folder (needs {MODEL_WEIGHTS} and {MODEL_JSON})")
+    try:
+        description = json.loads(description_file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DetectorCheckpointError(f"{description_file}: not JSON ({e})") from None
+    config = config_from_detector_json(description, str(folder))
+    if weights.stat().st_size > MAX_WEIGHTS_BYTES:
+        raise DetectorCheckpointError(f"{weights} is {weights.stat().st_size} bytes, over {MAX_WEIGHTS_BYTES}")
+    try:
+        state = load_file(str(weights), device=str(device))
+    except (SafetensorError, OSError) as e:
+        raise DetectorCheckpointError(f"{weights}: unreadable safetensors ({e})") from None
+    model = build_detector(config)  # bounded config fields keep this network small, whatever the file says
+    try:
+        model.load_state_dict(state, strict=True)
+    except RuntimeError as e:
+        raise DetectorCheckpointError(f"{weights} does not fit the network of {description_file}: {e}") from None
+    return model.to(device).eval(), description

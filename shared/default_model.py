@@ -1,5 +1,5 @@
-"""Where the shipped default model is: one definition for ``fsnet serve``, ``fsnet eval --checkpoint
-default`` and ``fsnet up``.
+"""Where the shipped default models are (the pose model and the 2D detector): one definition for
+``fsnet serve``, ``fsnet eval --checkpoint default`` and ``fsnet up``.
 
 It is found from the installed code, not the working directory, so every folder finds it: the project
 installs from its source tree (``pip install -e .``), which holds ``models/default/``. A wheel does not
@@ -15,6 +15,8 @@ from pydantic import Field
 from fsnet.shared.settings import FsnetSettings
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[1] / "models" / "default"
+#: The shipped 2D detector (docs/detection.md), beside the pose model.
+DEFAULT_DETECTOR_DIR = DEFAULT_MODEL_DIR.parent / "default-detector"
 
 
 class DefaultModelSettings(FsnetSettings):

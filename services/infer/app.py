@@ -22,7 +22,8 @@ _MULTIPART_ENCODING = {"meta": {"contentType": JSON}, "depth": {"contentType": "
 
 def create_app(service: InferenceService) -> FastAPI:
     app = FastAPI(title="fsnet inference", version="1", description=(
-        "Category-level 6D pose and size (FS-Net, FVR) for RGB-D frames with 2D detections. "
+        "Category-level 6D pose and size (FS-Net, FVR) for RGB-D frames, with the client's 2D detections or "
+        "the server's detector. "
         "Every estimate is also published on zenoh as fsnet/poses/<camera_id>."))
     app.state.service = service
     install_problem_handlers(app)

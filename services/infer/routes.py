@@ -11,7 +11,14 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from fsnet.services.infer.http_input import JSON, read_estimate_input
 from fsnet.services.infer.problems import problem_responses
-from fsnet.services.infer.schemas import LiveResponse, LoadStatus, ModelMetadata, ReadyResponse, TensorSpec
+from fsnet.services.infer.schemas import (
+    DetectorMetadata,
+    LiveResponse,
+    LoadStatus,
+    ModelMetadata,
+    ReadyResponse,
+    TensorSpec,
+)
 from fsnet.services.infer.service import InferenceService
 from fsnet.shared.inference import NotReady, Unauthorized
 from fsnet.shared.messages import PoseEstimate
@@ -39,7 +46,8 @@ router = APIRouter()
 @router.post("/estimate", response_model=PoseEstimate, dependencies=[Depends(require_api_key)],
              responses=problem_responses(400, 401, 408, 413, 415, 422, 503, 504))
 async def estimate(request: Request, service: ServiceDep) -> Response:
-    """Estimate the 6D pose and size of every detection in an RGB-D frame (JSON or multipart)."""
+    """Estimate the 6D pose and size of every detection in an RGB-D frame (JSON or multipart); without
+    detections, of every object the server's 2D detector finds."""
     started = time.monotonic()
     # No local for the decoded frame: the estimator lets its depth image go once it is cropped.
     _, payload = await service.estimator.estimate_async(await read_estimate_input(request), started)
@@ -82,6 +90,23 @@ def model_metadata(service: ServiceDep) -> ModelMetadata:
         outputs=[TensorSpec(name="rotation", datatype="FP32", shape=[-1, 3, 3]),
                  TensorSpec(name="translation_m", datatype="FP32", shape=[-1, 3]),
                  TensorSpec(name="size_m", datatype="FP32", shape=[-1, 3])])
+
+
+@router.get("/v2/models/detector", response_model=DetectorMetadata)
+def detector_metadata(service: ServiceDep) -> DetectorMetadata:
+    """The 2D detector used when a request brings no detections, and its last load attempt."""
+    slot = service.detectors
+    if slot is None:
+        return DetectorMetadata(enabled=False, ready=False)
+    event = slot.last_event
+    last = LoadStatus(**vars(event)) if event is not None else None
+    detector = slot.current
+    if detector is None:
+        return DetectorMetadata(enabled=True, ready=False, last_load=last)
+    config = detector.config
+    return DetectorMetadata(enabled=True, ready=True, version=slot.version, input=config.input,
+                            max_side_px=config.max_side_px, categories=list(config.categories),
+                            origin=detector.source, last_load=last)
 
 
 @router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})

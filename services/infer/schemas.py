@@ -49,3 +49,17 @@ class ModelMetadata(BaseModel):
     last_load: LoadStatus | None = None
     inputs: list[TensorSpec] = Field(default_factory=list)
     outputs: list[TensorSpec] = Field(default_factory=list)
+
+
+class DetectorMetadata(BaseModel):
+    """The 2D detector that finds objects for requests without detections."""
+
+    enabled: bool = Field(description="false: the server runs no detector (--detector none)")
+    ready: bool
+    version: str | None = None
+    input: str | None = Field(default=None, description="image channels it reads: rgb, depth or rgbd")
+    max_side_px: int | None = None
+    categories: list[str] = Field(default_factory=list)
+    origin: str | None = Field(default=None, description="folder it was loaded from")
+    last_load: LoadStatus | None = Field(default=None, description=(
+        "the latest load attempt; ok false means the previous detector (if any) is still served"))

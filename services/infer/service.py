@@ -16,6 +16,7 @@ from fsnet.shared.inference import (
     AnnouncementReloader,
     CheckpointWatcher,
     CropFn,
+    DetectorSlot,
     EstimateQueryable,
     Estimator,
     FrameStream,
@@ -26,6 +27,7 @@ from fsnet.shared.inference import (
     PosePublisher,
     default_checkpoint,
     fsnet_factory,
+    registry_loader,
     resolve_checkpoint,
 )
 from fsnet.shared.inference.crop import training_crop
@@ -60,21 +62,30 @@ class InferenceService:
         self.batcher = MicroBatcher(self.registry, self.metrics, s.max_batch, s.max_wait_ms / 1e3, s.max_queue,
                                     s.max_queued_objects)
         self.publisher = PosePublisher(self.session, self.metrics)
+        self.detectors = DetectorSlot() if s.detector_path is not None else None
         self.estimator = Estimator(self.registry, self.batcher, self._crop, self.metrics, s.deadline_ms / 1e3,
-                                   publish=self.publisher.publish, seed=s.seed)
+                                   publish=self.publisher.publish, seed=s.seed, detectors=self.detectors,
+                                   max_objects=s.max_objects)
         self.queryable = EstimateQueryable(self.session, self.estimator, self.metrics, s.api_key, s.max_objects,
                                            s.max_image_pixels)
         self.reloader = AnnouncementReloader(self.session, s.announcements_key, self.registry, self._factory,
                                              self.metrics, s.verify_key, s.allow_unsigned_models)
-        self.watcher = CheckpointWatcher(self.checkpoint_path, self.registry, self._factory, s.watch_interval_s,
-                                         watch=s.watch)
+        self.watcher = CheckpointWatcher(self.checkpoint_path, registry_loader(self.registry, self._factory),
+                                         s.watch_interval_s, watch=s.watch)
+        self.detector_watcher = None
+        if self.detectors is not None:
+            detector_dir = s.detector_path
+            self.detector_watcher = CheckpointWatcher(lambda: resolve_checkpoint(detector_dir), self.detectors.load,
+                                                      s.watch_interval_s, watch=s.watch, name="fsnet-detector-watch")
+            if self.detectors.current is None:
+                log.warning("no detector in %s: requests without detections get 503 until one appears", detector_dir)
         self.stream = FrameStream(self.session, s.subscribe, self.estimator, self.metrics,
                                   s.stream_buffer, s.max_objects) if s.subscribe else None
         subscribers = [self.reloader.subscriber] + ([self.stream.subscriber] if self.stream else [])
         self.metrics.watch_rejected(lambda: sum(sub.stats.rejected_total for sub in subscribers))
         # Closed in reverse: inputs first, then the worker (drained), the publisher, the registry.
         self._parts = [p for p in (self.registry, self.publisher, self.batcher, self.queryable, self.reloader,
-                                   self.watcher, self.stream) if p is not None]
+                                   self.watcher, self.detector_watcher, self.stream) if p is not None]
         if self.checkpoint_path() is None:
             log.warning("no model found (--checkpoint, %s, %s/*/checkpoints): not ready until one appears "
                         "or is announced", s.models_dir, s.runs_dir)

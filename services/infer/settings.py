@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 
-from fsnet.shared.default_model import DefaultModelSettings
+from fsnet.shared.default_model import DEFAULT_DETECTOR_DIR, DefaultModelSettings
 from fsnet.shared.messages.common import MAX_IMAGE_SIDE, MAX_OBJECTS
 from fsnet.shared.messages.keys import MODELS_ALL, check_key_chunk, models_key
 from fsnet.shared.security import VerifyKey
@@ -18,6 +18,10 @@ class InferSettings(ZenohSettings, DefaultModelSettings):
         "checkpoint directory, its model.safetensors, or a run folder (its newest checkpoint); "
         "default: models/default, else the newest checkpoint under runs/"))
     runs_dir: Path = Field(default=Path("runs"), description="where to look for the newest checkpoint")
+    detector: str = Field(default="default", description=(
+        "2D detector for requests and frames without detections: a detector folder or run folder (its newest "
+        "checkpoint), 'default' (models/default-detector) or 'none' (such requests get 422); reloaded when its "
+        "files change"))
     host: str = Field(default="127.0.0.1", min_length=1, description="address to bind (0.0.0.0 to expose)")
     port: int = Field(default=8000, ge=1, le=65535, description="HTTP port")
     api_key: SecretStr | None = Field(default=None, description="if set, POST /estimate needs 'Authorization: "
@@ -75,6 +79,20 @@ class InferSettings(ZenohSettings, DefaultModelSettings):
         if value is not None and not value.exists():
             raise ValueError(f"checkpoint {str(value)!r} does not exist")
         return value
+
+    @field_validator("detector")
+    @classmethod
+    def _detector_exists(cls, value: str) -> str:
+        if value not in ("default", "none") and not Path(value).exists():
+            raise ValueError(f"detector {value!r} does not exist (a folder, 'default' or 'none')")
+        return value
+
+    @property
+    def detector_path(self) -> Path | None:
+        """The detector folder to watch, or None for ``--detector none``."""
+        if self.detector == "none":
+            return None
+        return DEFAULT_DETECTOR_DIR if self.detector == "default" else Path(self.detector)
 
     @field_validator("model_verify_key")
     @classmethod

@@ -19,13 +19,14 @@ from typing import Any
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file
+from safetensors.torch import load_file, save
 from torchvision.models.detection import FCOS
 
 import fsnet.shared
 from fsnet.shared.detection.config import DetectorConfig
 from fsnet.shared.detection.model import build_detector
-from fsnet.shared.messages.model import MAX_WEIGHTS_BYTES
+from fsnet.shared.files import write_atomic
+from fsnet.shared.messages.model import MAX_MODEL_JSON_BYTES, MAX_WEIGHTS_BYTES
 from fsnet.shared.model.checkpoint import MODEL_JSON, MODEL_WEIGHTS
 from fsnet.shared.train.checkpoint import CHECKPOINTS_DIR, latest_checkpoint
 
@@ -63,6 +64,16 @@ def config_from_detector_json(description: Any, source: str) -> DetectorConfig:
         raise DetectorCheckpointError(f"{source}: {e}") from None
 
 
+def save_detector(directory: str | Path, model: FCOS, config: DetectorConfig, **metadata: Any) -> Path:
+    """Write ``model.safetensors`` and ``model.json`` of a detector into ``directory`` (each atomically)."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(detector_json(config, **metadata), indent=2, sort_keys=True) + "\n"  # fails before any write
+    write_atomic(directory / MODEL_WEIGHTS, save({k: v.contiguous() for k, v in model.state_dict().items()}))
+    write_atomic(directory / MODEL_JSON, text)
+    return directory
+
+
 def _folder(path: Path) -> Path:
     if (path / CHECKPOINTS_DIR).is_dir():  # a run folder: its newest complete checkpoint
         return latest_checkpoint(path) or path
@@ -80,6 +91,8 @@ def load_detector(path: str | Path, device: str | torch.device = "cpu") -> tuple
     weights, description_file = folder / MODEL_WEIGHTS, folder / MODEL_JSON
     if not (weights.is_file() and description_file.is_file()):
         raise DetectorCheckpointError(f"{folder} is not a detector folder (needs {MODEL_WEIGHTS} and {MODEL_JSON})")
+    if description_file.stat().st_size > MAX_MODEL_JSON_BYTES:
+        raise DetectorCheckpointError(f"{description_file} is over {MAX_MODEL_JSON_BYTES} bytes")
     try:
         description = json.loads(description_file.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:

@@ -10,6 +10,7 @@ from fsnet.shared.inference.checkpoints import (
     load_checkpoint_model,
     resolve_checkpoint,
 )
+from fsnet.shared.inference.detector_slot import DetectorSlot
 from fsnet.shared.inference.errors import (
     PROBLEM_JSON,
     BadInput,
@@ -27,6 +28,7 @@ from fsnet.shared.inference.errors import (
 from fsnet.shared.inference.estimator import CropFn, Estimator
 from fsnet.shared.inference.inputs import (
     DecodedFrame,
+    DetectorQuery,
     decode_frame_objects,
     decode_multipart,
     decode_request,
@@ -46,17 +48,23 @@ from fsnet.shared.inference.model import (
 from fsnet.shared.inference.publish import PosePublisher
 from fsnet.shared.inference.queryable import EstimateQueryable
 from fsnet.shared.inference.registry import LoadEvent, ModelRegistry
-from fsnet.shared.inference.reload import AnnouncementReloader, CheckpointWatcher, fetch_announced_model
+from fsnet.shared.inference.reload import (
+    AnnouncementReloader,
+    CheckpointWatcher,
+    fetch_announced_model,
+    registry_loader,
+)
 from fsnet.shared.inference.stream import FrameStream
 from fsnet.shared.inference.watch import PoseTable
 
 __all__ = [
     "PROBLEM_JSON", "AnnouncementReloader", "BadInput", "BatchOutput", "CheckpointWatcher", "CropFn",
-    "DeadlineExceeded", "DecodedFrame", "EstimateQueryable", "Estimator", "FrameStream",
+    "DeadlineExceeded", "DecodedFrame", "DetectorQuery", "DetectorSlot", "EstimateQueryable", "Estimator",
+    "FrameStream",
     "InferenceError", "InferenceFailed", "InferenceMetrics", "InvalidInput", "LoadEvent", "MicroBatcher",
     "ModelFactory", "ModelIdentity", "ModelInfo", "ModelLoadError", "ModelRegistry", "NotReady", "Overloaded",
     "PayloadTooLarge", "PoseModel", "PosePublisher", "PoseTable", "Prediction", "Problem", "TorchPoseModel",
     "Unauthorized", "UnsupportedMediaType", "decode_frame_objects", "decode_multipart", "decode_request",
     "default_checkpoint", "fetch_announced_model", "fsnet_factory", "load_checkpoint_model", "parse_estimate_meta",
-    "parse_estimate_request", "resolve_checkpoint",
+    "parse_estimate_request", "registry_loader", "resolve_checkpoint",
 ]

@@ -27,10 +27,8 @@ from safetensors.torch import load as load_safetensors
 from fsnet.shared.config import from_dict
 from fsnet.shared.data import CropConfig
 from fsnet.shared.inference.model import ModelFactory, ModelIdentity, PoseModel
-from fsnet.shared.messages.model import MAX_WEIGHTS_BYTES
+from fsnet.shared.messages.model import MAX_MODEL_JSON_BYTES, MAX_WEIGHTS_BYTES
 from fsnet.shared.train.checkpoint import CHECKPOINTS_DIR, MODEL_JSON, MODEL_WEIGHTS, TRAIN_STATE, latest_checkpoint
-
-MAX_MODEL_JSON_BYTES = 1 << 20  # a model.json is about 3 KB: room for 300x that of free-form metadata
 
 
 class ModelLoadError(ValueError):

@@ -1,6 +1,7 @@
 """The estimator: decoded frame -> per-object points -> one micro-batched forward pass -> poses.
 
-Per request, :meth:`Estimator.prepare` crops every detection (the injected :data:`CropFn`, the
+Per request, :meth:`Estimator.prepare` runs the 2D detector when the request brought no detections,
+then crops every detection (the injected :data:`CropFn`, the
 same per-object preprocessing training uses) on the caller's thread; the objects that have
 points go to the inference worker as one job; :meth:`Estimator.finish` assembles the
 :class:`PoseEstimate` in the order of the detections, encodes it once, and publishes exactly
@@ -22,8 +23,9 @@ import numpy as np
 
 from fsnet.shared.geometry.boxes import bbox_pixel_slices
 from fsnet.shared.inference.batcher import BatchOutput, MicroBatcher
-from fsnet.shared.inference.errors import DeadlineExceeded, NotReady
-from fsnet.shared.inference.inputs import DecodedFrame
+from fsnet.shared.inference.detector_slot import DetectorSlot
+from fsnet.shared.inference.errors import DeadlineExceeded, InvalidInput, NotReady
+from fsnet.shared.inference.inputs import DecodedFrame, ObjectQuery
 from fsnet.shared.inference.metrics import InferenceMetrics
 from fsnet.shared.inference.model import ModelInfo
 from fsnet.shared.inference.registry import ModelRegistry
@@ -59,6 +61,7 @@ class Prepared:
     rows: list[int]  # index in frame.objects of each of the K objects
     errors: dict[int, str] = field(default_factory=dict)
     preprocess_ms: float = 0.0
+    detect_ms: float = 0.0
 
 
 def object_rng(seed: int, bbox_xyxy: tuple[float, float, float, float], category: str) -> np.random.Generator:
@@ -78,8 +81,14 @@ def _box_problem(bbox: tuple[float, float, float, float], height: int, width: in
 
 
 class Estimator:
+    """Args:
+        detectors: the server's detector, for frames without detections; None: such frames are refused (422).
+        max_objects: the most objects the detector may add to one frame (the server's object limit).
+    """
+
     def __init__(self, registry: ModelRegistry, batcher: MicroBatcher, crop: CropFn, metrics: InferenceMetrics,
-                 deadline_s: float, publish: EstimateSink | None = None, seed: int = 0):
+                 deadline_s: float, publish: EstimateSink | None = None, seed: int = 0,
+                 detectors: DetectorSlot | None = None, max_objects: int | None = None):
         self._registry = registry
         self._batcher = batcher
         self._crop = crop
@@ -87,12 +96,36 @@ class Estimator:
         self.deadline_s = deadline_s
         self._publish = publish
         self._seed = seed
+        self._detectors = detectors
+        self._max_objects = max_objects
+
+    def detect(self, frame: DecodedFrame) -> DecodedFrame:
+        """``frame`` with the detector's objects when it asks for them (``frame.detect``), else as it is."""
+        query = frame.detect
+        if query is None:
+            return frame
+        if self._detectors is None:
+            raise InvalidInput("this server runs no 2D detector (--detector none): give detections")
+        detector = self._detectors.current
+        if detector is None:
+            raise NotReady("no detector is loaded yet; see GET /v2/models/detector")
+        reads = detector.config.input
+        if reads != "depth" and frame.rgb is None:
+            raise InvalidInput(f"this server's detector reads colour ({reads} input): send rgb with the request, "
+                               "or give detections")
+        limit = min(query.max_objects, self._max_objects or query.max_objects)
+        found = detector.detect(frame.rgb, frame.depth_m, min_score=query.min_score, max_objects=limit)
+        objects = [ObjectQuery(d.category, d.score, d.bbox_xyxy) for d in found]
+        return dataclasses.replace(frame, objects=objects, detect=None)
 
     def prepare(self, frame: DecodedFrame, started: float) -> Prepared:
-        """Crop and sample every detection; raises :class:`NotReady` when no model is loaded."""
+        """Detect (frames without detections), crop and sample every object; raises :class:`NotReady`
+        when no model is loaded."""
         model = self._registry.current
         if model is None:
             raise NotReady("no model is loaded yet; see GET /v2/health/ready and GET /v2/models/fsnet")
+        t_detect = time.monotonic()
+        frame = self.detect(frame)
         t0 = time.monotonic()
         n, info = model.info.n_points, model.info
         K = frame.intrinsics.matrix()
@@ -121,9 +154,9 @@ class Estimator:
         stacked = np.stack(points).astype(np.float32, copy=False) if points else np.zeros((0, n, 3), np.float32)
         # The depth image is not needed past the crop: a request waiting for the network holds only its
         # points (a 4096 x 4096 depth is 64 MB, and hundreds of requests can wait).
-        return Prepared(dataclasses.replace(frame, depth_m=_NO_DEPTH), started, started + self.deadline_s, info.version,
-                        stacked,
-                        np.asarray(category, dtype=np.int64), rows, errors, 1e3 * (time.monotonic() - t0))
+        return Prepared(dataclasses.replace(frame, depth_m=_NO_DEPTH, rgb=None), started, started + self.deadline_s,
+                        info.version, stacked, np.asarray(category, dtype=np.int64), rows, errors,
+                        1e3 * (time.monotonic() - t0), 1e3 * (t0 - t_detect))
 
     def _prepare_announced(self, frame: DecodedFrame, started: float) -> Prepared:
         """:meth:`prepare` with the worker told that a job is coming (it may wait for it to batch)."""
@@ -162,8 +195,8 @@ class Estimator:
         self._metrics.objects.labels(result="ok").inc(ok)
         self._metrics.objects.labels(result="error").inc(len(objects) - ok)
         # decode covers everything before the network: image decoding and the crop of every object.
-        timing = TimingMs(decode=frame.decode_ms + prepared.preprocess_ms, model=output.model_ms if output else 0.0,
-                          total=1e3 * (time.monotonic() - prepared.started))
+        timing = TimingMs(decode=frame.decode_ms + prepared.preprocess_ms, detect=prepared.detect_ms,
+                          model=output.model_ms if output else 0.0, total=1e3 * (time.monotonic() - prepared.started))
         estimate = PoseEstimate(model_version=output.model.version if output else prepared.model_version,
                                 camera_id=frame.camera_id, frame_id=frame.frame_id, stamp_ns=frame.stamp_ns,
                                 source_seq=frame.source_seq, objects=objects, timing_ms=timing)

@@ -78,8 +78,9 @@ def decode_depth_png(data: bytes, scale_m: float, width: int, height: int) -> np
     return pixels.astype(np.float32) * np.float32(scale_m)
 
 
-def check_color_image(data: bytes, width: int, height: int) -> None:
-    """Check that ``data`` is a complete 8-bit PNG or JPEG of the image size (the network uses depth only)."""
+def decode_color_image(data: bytes, width: int, height: int) -> np.ndarray:
+    """(H, W, 3) uint8 RGB from a complete 8-bit PNG or JPEG of the image size (grey and palette images
+    are expanded to RGB, alpha is dropped)."""
     image = _open(data, "rgb", width, height)
     if image.format not in ("PNG", "JPEG") or image.mode not in _RGB_MODES:
         raise InvalidInput(f"rgb must be an 8-bit PNG or JPEG, got a {image.format} image in mode {image.mode}")
@@ -89,6 +90,7 @@ def check_color_image(data: bytes, width: int, height: int) -> None:
         image.load()
     except Exception as e:
         raise BadInput(f"rgb image data is corrupt ({type(e).__name__}: {e})") from None
+    return _pixels(image if image.mode == "RGB" else image.convert("RGB"), "rgb")
 
 
 def _png_bit_depth(data: bytes) -> int:

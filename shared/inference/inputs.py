@@ -3,7 +3,10 @@
 Three ways in, one :class:`DecodedFrame` out:
 - an :class:`EstimateRequest` (JSON body of ``POST /estimate``, payload of ``fsnet/estimate``),
 - the multipart form of ``POST /estimate``: an :class:`EstimateMeta` JSON part plus image files,
-- a streamed :class:`Frame`, whose annotated boxes are its detections.
+- a streamed :class:`Frame`, whose annotated boxes are its detections, or none (``use_labels=False``).
+
+A frame without detections carries a :class:`DetectorQuery` instead: the estimator runs the
+server's 2D detector on it and estimates what that finds.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fsnet.shared.inference.errors import BadInput, InvalidInput
-from fsnet.shared.inference.images import b64decode, check_color_image, check_pixel_budget, decode_depth_png
+from fsnet.shared.inference.images import b64decode, check_pixel_budget, decode_color_image, decode_depth_png
 from fsnet.shared.messages import (
     Detection,
     EstimateMeta,
@@ -28,7 +31,9 @@ from fsnet.shared.messages import (
     decode_estimate_meta,
     decode_estimate_request,
 )
+from fsnet.shared.messages.common import MAX_OBJECTS
 from fsnet.shared.messages.keys import check_key_chunk
+from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,14 @@ class ObjectQuery:
 
 
 @dataclass(frozen=True)
+class DetectorQuery:
+    """Find the objects with the server's detector: those scoring ``min_score`` or more, at most ``max_objects``."""
+
+    min_score: float
+    max_objects: int
+
+
+@dataclass(frozen=True)
 class DecodedFrame:
     camera_id: str
     frame_id: str
@@ -52,6 +65,8 @@ class DecodedFrame:
     depth_m: np.ndarray  # (H, W) float32 z-depth, 0 = no measurement
     objects: list[ObjectQuery]
     decode_ms: float
+    rgb: np.ndarray | None = None  # (H, W, 3) uint8, when the request or frame has colour
+    detect: DetectorQuery | None = None  # set exactly when ``objects`` is to come from the detector
 
 
 @contextmanager
@@ -93,10 +108,12 @@ def _decode(fields: EstimateRequest | EstimateMeta, depth_png: bytes, scale_m: f
         raise InvalidInput(str(e)) from None
     intr = fields.intrinsics
     depth_m = decode_depth_png(depth_png, scale_m, intr.width, intr.height)
-    if rgb is not None:
-        check_color_image(rgb, intr.width, intr.height)
+    pixels = decode_color_image(rgb, intr.width, intr.height) if rgb is not None else None
+    given = fields.detections is not None
+    detect = None if given else DetectorQuery(fields.min_score, fields.max_objects)
     return DecodedFrame(fields.camera_id, fields.frame_id, fields.stamp_ns, None, intr, depth_m,
-                        _objects(fields.detections), 1e3 * (time.perf_counter() - started))
+                        _objects(fields.detections) if given else [], 1e3 * (time.perf_counter() - started),
+                        rgb=pixels, detect=detect)
 
 
 def decode_request(request: EstimateRequest, max_pixels: int | None = None) -> DecodedFrame:
@@ -121,14 +138,19 @@ def _check_budget(intrinsics: Intrinsics, max_pixels: int | None) -> None:
         check_pixel_budget(intrinsics.width, intrinsics.height, max_pixels)
 
 
-def decode_frame_objects(frame: Frame) -> DecodedFrame:
+def decode_frame_objects(frame: Frame, detect: DetectorQuery | None = None) -> DecodedFrame:
     """A streamed frame with its annotated 2D boxes as the detections (the stream refuses, and counts,
-    frames over the server's object limit before they get here: shared/inference/stream.py)."""
+    frames over the server's object limit before they get here: shared/inference/stream.py); with
+    ``detect``, or when the frame has no annotations (a camera), the detector finds them instead."""
     started = time.perf_counter()
+    meta = frame.meta
+    if detect is not None or not meta.objects:
+        return DecodedFrame(meta.source_id, meta.frame_id, meta.stamp_ns, meta.seq, meta.intrinsics, frame.depth_m,
+                            [], 1e3 * (time.perf_counter() - started), rgb=frame.rgb,
+                            detect=detect or DetectorQuery(DEFAULT_MIN_SCORE, MAX_OBJECTS))
     objects = [ObjectQuery(o.category, 1.0, tuple(o.bbox_xyxy), o.instance_id) if o.bbox_xyxy is not None
                else ObjectQuery(o.category, 1.0, (0.0, 0.0, 0.0, 0.0), o.instance_id,
                                 error="not visible in the frame (no 2D box)")
-               for o in frame.meta.objects]
-    meta = frame.meta
+               for o in meta.objects]
     return DecodedFrame(meta.source_id, meta.frame_id, meta.stamp_ns, meta.seq, meta.intrinsics, frame.depth_m,
-                        objects, 1e3 * (time.perf_counter() - started))
+                        objects, 1e3 * (time.perf_counter() - started), rgb=frame.rgb)

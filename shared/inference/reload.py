@@ -39,24 +39,28 @@ from fsnet.shared.transport import DecodingSubscriber
 log = logging.getLogger(__name__)
 
 
+def registry_loader(registry: ModelRegistry, factory: ModelFactory) -> Callable[[Path], None]:
+    """What a :class:`CheckpointWatcher` of the pose model does with a changed checkpoint: a background load."""
+    return lambda path: registry.request_load(str(path), lambda: load_checkpoint_model(path, factory))
+
+
 class CheckpointWatcher:
-    """Poll ``resolve()`` every ``interval_s``; load the checkpoint whenever its files change.
+    """Poll ``resolve()`` every ``interval_s``; call ``load(path)`` whenever the checkpoint's files change.
 
     Polling (stat only) rather than inotify: it works on every filesystem, including bind mounts
     and network volumes, and costs nothing at a 1-2 s interval. The first poll loads whatever is
-    there, so this is also how the service loads its start-up model.
+    there, so this is also how the service loads its start-up model (and its detector).
     """
 
-    def __init__(self, resolve: Callable[[], Path | None], registry: ModelRegistry, factory: ModelFactory,
-                 interval_s: float = 2.0, watch: bool = True):
+    def __init__(self, resolve: Callable[[], Path | None], load: Callable[[Path], Any], interval_s: float = 2.0,
+                 watch: bool = True, name: str = "fsnet-checkpoint-watch"):
         self._resolve = resolve
-        self._registry = registry
-        self._factory = factory
+        self._load = load
         self._interval_s = interval_s
         self._seen: tuple[Any, ...] | None = None
         self._stop = threading.Event()
         self.poll()
-        self._thread = threading.Thread(target=self._run, name="fsnet-checkpoint-watch", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         if watch:
             self._thread.start()
 
@@ -66,7 +70,7 @@ class CheckpointWatcher:
         if path is None or signature is None or signature == self._seen:
             return
         self._seen = signature
-        self._registry.request_load(str(path), lambda: load_checkpoint_model(path, self._factory))
+        self._load(path)
 
     def _run(self) -> None:
         while not self._stop.wait(self._interval_s):

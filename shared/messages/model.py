@@ -20,6 +20,8 @@ from fsnet.shared.messages.keys import KEY_CHUNK_PATTERN, model_weights_key
 
 #: The largest weights an announcement may name: far above the paper preset (tens of MB).
 MAX_WEIGHTS_BYTES = 1 << 30
+#: The largest ``model.json`` a model may have: one is about 3 KB, this leaves 300x that for metadata.
+MAX_MODEL_JSON_BYTES = 1 << 20
 _SHA256 = r"^[0-9a-f]{64}$"
 _Label = Annotated[str, Field(min_length=1, max_length=64, pattern=KEY_CHUNK_PATTERN)]
 

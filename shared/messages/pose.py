@@ -35,7 +35,11 @@ from fsnet.shared.messages.common import (
 from fsnet.shared.messages.errors import MessageDecodeError
 
 PNG_BASE64_MAX = 64 * 1024 * 1024
-NO_DETECTIONS = "detections are required: there is no 2D detector yet, so give at least one detection"
+NO_DETECTIONS = ("detections is an empty list: give at least one detection, or leave the field out to have the "
+                 "server's detector find the objects")
+#: What the server's detector returns by default when a request brings no detections (docs/detection.md
+#: says how the score was chosen).
+DEFAULT_MIN_SCORE = 0.5
 
 
 class DepthImage(Message):
@@ -65,8 +69,13 @@ class EstimateRequest(Message):
     intrinsics: Intrinsics
     depth: DepthImage
     rgb: ColorImage | None = None
-    detections: list[Detection] = Field(min_length=1, max_length=MAX_OBJECTS, description=(
-        "objects to estimate, at least one: there is no 2D detector yet, so detections are required"))
+    detections: list[Detection] | None = Field(default=None, min_length=1, max_length=MAX_OBJECTS, description=(
+        "objects to estimate, in the order of the answer; left out (or null), the server's 2D detector finds "
+        "them, highest score first"))
+    min_score: float = Field(default=DEFAULT_MIN_SCORE, ge=0, le=1, description=(
+        "without detections: the lowest detector score returned"))
+    max_objects: int = Field(default=MAX_OBJECTS, ge=1, le=MAX_OBJECTS, description=(
+        "without detections: the most objects returned, highest scores first"))
 
 
 _REQUEST_FIELDS = EstimateRequest.model_fields
@@ -82,7 +91,9 @@ class EstimateMeta(Message):
     stamp_ns: int = _REQUEST_FIELDS["stamp_ns"]
     intrinsics: Intrinsics
     depth_scale_m: float = Field(default=0.001, gt=0, le=1.0, description="metres per unit of the depth PNG")
-    detections: list[Detection] = _REQUEST_FIELDS["detections"]
+    detections: list[Detection] | None = _REQUEST_FIELDS["detections"]
+    min_score: float = _REQUEST_FIELDS["min_score"]
+    max_objects: int = _REQUEST_FIELDS["max_objects"]
 
 
 class ObjectPose(Message):
@@ -105,8 +116,9 @@ class ObjectPose(Message):
 
 
 class TimingMs(Message):
-    decode: float = Field(ge=0)
-    model: float = Field(ge=0)
+    decode: float = Field(ge=0, description="image decoding and the crop of every object")
+    detect: float = Field(default=0.0, ge=0, description="the 2D detector (0 when the request brought detections)")
+    model: float = Field(ge=0, description="the pose network")
     total: float = Field(ge=0)
 
 
@@ -171,7 +183,7 @@ def _decode_with_detections(payload: bytes | bytearray | memoryview | str, model
     def check_detections(raw: dict[str, Any]) -> None:
         # On the raw list: 2000 detections cost nothing to refuse, and "none" gets its own explanation.
         detections = raw.get("detections")
-        if not detections:
+        if detections == []:
             raise MessageDecodeError("fields", NO_DETECTIONS)
         if isinstance(detections, list):
             check_object_count(len(detections), max_objects, kind)

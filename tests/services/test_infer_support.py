@@ -59,9 +59,9 @@ def slow_factory(seconds: float) -> ModelFactory:
 
 
 def infer_settings(tmp_path: Path, **overrides: Any) -> InferSettings:
-    """Settings isolated in ``tmp_path``: no default model, no run, a loopback zenoh listener, announcements
-    verified with :data:`VERIFY_KEY`."""
-    values: dict[str, Any] = dict(port=free_tcp_port(), models_dir=tmp_path / "models" / "default",
+    """Settings isolated in ``tmp_path``: no default model, no detector, no run, a loopback zenoh listener,
+    announcements verified with :data:`VERIFY_KEY`."""
+    values: dict[str, Any] = dict(port=free_tcp_port(), models_dir=tmp_path / "models" / "default", detector="none",
                                   runs_dir=tmp_path / "runs", zenoh_listen=[f"tcp/127.0.0.1:{free_tcp_port()}"],
                                   watch_interval_s=0.2, model_verify_key=VERIFY_KEY.to_base64())
     values.update(overrides)

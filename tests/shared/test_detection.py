@@ -18,7 +18,7 @@ from fsnet.shared.detection.checkpoint import DetectorCheckpointError, load_dete
 from fsnet.shared.detection.config import DetectorAugmentConfig, DetectorConfig, DetectorTrainConfig
 from fsnet.shared.detection.data import DetectionFrames, SampleKey, StepBatches, frame_targets, resize_to_network
 from fsnet.shared.detection.detector import Detector
-from fsnet.shared.detection.metrics import ImageDetections, detection_ap
+from fsnet.shared.detection.evaluate import evaluate_detector
 from fsnet.shared.detection.model import build_detector, image_tensor
 from fsnet.shared.detection.train import DetectorTrainer
 from fsnet.shared.messages import REAL275_INTRINSICS
@@ -281,16 +281,13 @@ def test_training_overfits_a_tiny_rendered_set(tiny, tmp_path):
     result = DetectorTrainer(config, [tiny], tmp_path / "run", show_progress=False).run()
     assert result.step == 80 and result.last_checkpoint is not None
     detector = Detector.load(tmp_path / "run")
-    records = []
-    for frame in read_bop_frames(tiny):
+    frames = list(read_bop_frames(tiny))
+    for frame in frames:
         found = detector.detect(frame.rgb, frame.depth_m)
         assert [d.score for d in found] == sorted((d.score for d in found), reverse=True)
-        gt = [o for o in frame.meta.objects if o.bbox_xyxy is not None and o.visible_pixels >= MIN_PIXELS]
-        records.append(ImageDetections(
-            gt_boxes_xyxy=np.array([o.bbox_xyxy for o in gt]).reshape(-1, 4), gt_categories=[o.category for o in gt],
-            det_boxes_xyxy=np.array([d.bbox_xyxy for d in found]).reshape(-1, 4),
-            det_categories=[d.category for d in found], det_scores=np.array([d.score for d in found])))
-    ap = detection_ap(records)
+    ap = evaluate_detector(detector, frames, min_visible_pixels=MIN_PIXELS)
     assert ap.mean_ap50 >= 90, ap
+    assert sum(c.num_gt for c in ap.per_category.values()) == sum(
+        o.bbox_xyxy is not None and o.visible_pixels >= MIN_PIXELS for f in frames for o in f.meta.objects)
     top = detector.detect(frame.rgb, frame.depth_m, min_score=0.5, max_objects=1)
     assert len(top) <= 1 and all(d.score >= 0.5 for d in top)

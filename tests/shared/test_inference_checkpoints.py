@@ -21,7 +21,7 @@ from fsnet.shared.inference import (
     resolve_checkpoint,
 )
 from fsnet.shared.inference.checkpoints import checkpoint_version
-from fsnet.shared.inference.reload import CheckpointWatcher
+from fsnet.shared.inference.reload import CheckpointWatcher, registry_loader
 from fsnet.shared.train.checkpoint import MODEL_JSON, MODEL_WEIGHTS
 from tests.shared.test_inference_support import N_POINTS, tiny_factory, tiny_model_json, wait_for, write_checkpoint
 
@@ -94,7 +94,8 @@ def test_a_config_that_does_not_fit_the_weights_fails_to_load(tmp_path):
 def test_the_watcher_loads_at_start_and_again_on_every_new_checkpoint(tmp_path):
     run = tmp_path / "run"
     registry = ModelRegistry(InferenceMetrics())
-    watcher = CheckpointWatcher(lambda: resolve_checkpoint(run), registry, tiny_factory, interval_s=0.05)
+    watcher = CheckpointWatcher(lambda: resolve_checkpoint(run), registry_loader(registry, tiny_factory),
+                                interval_s=0.05)
 
     def serving(version: str) -> bool:
         return registry.current is not None and registry.current.info.version == version
@@ -119,7 +120,7 @@ def test_an_edit_of_model_json_alone_is_loaded_and_an_unchanged_one_is_not(tmp_p
     checkpoint = tmp_path / "default"
     shutil.copytree(SHIPPED, checkpoint)
     registry = ModelRegistry(InferenceMetrics())
-    watcher = CheckpointWatcher(lambda: checkpoint, registry, fsnet_factory, watch=False)  # polled by hand
+    watcher = CheckpointWatcher(lambda: checkpoint, registry_loader(registry, fsnet_factory), watch=False)  # by hand
     try:
         assert registry.wait_idle(60) and registry.current is not None, registry.last_event
         first = registry.current

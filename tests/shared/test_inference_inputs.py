@@ -22,14 +22,15 @@ from fsnet.shared.inference import (
 from fsnet.shared.inference.images import (
     ImageTooLarge,
     b64decode,
-    check_color_image,
     check_pixel_budget,
+    decode_color_image,
     decode_depth_png,
     encode_depth_png,
 )
-from fsnet.shared.inference.inputs import decode_request
+from fsnet.shared.inference.inputs import DetectorQuery, decode_request
 from fsnet.shared.messages import REAL275_INTRINSICS, FrameMeta, ObjectAnnotation, make_frame
-from fsnet.shared.messages.pose import NO_DETECTIONS
+from fsnet.shared.messages.common import MAX_OBJECTS
+from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE, NO_DETECTIONS
 
 W, H = 64, 48
 INTR = {"fx": 60.0, "fy": 60.0, "cx": 31.5, "cy": 23.5, "width": W, "height": H}
@@ -67,14 +68,18 @@ def test_depth_errors(data, error, text):
         decode_depth_png(data, 0.001, W, H)
 
 
-def test_color_images():
-    rgb = np.zeros((H, W, 3), np.uint8)
-    check_color_image(png(rgb), W, H)
-    check_color_image(png(rgb, "JPEG"), W, H)
+def test_color_images_decode_to_rgb_pixels():
+    rgb = np.random.default_rng(3).integers(0, 256, (H, W, 3)).astype(np.uint8)
+    assert np.array_equal(decode_color_image(png(rgb), W, H), rgb)
+    assert decode_color_image(png(rgb, "JPEG"), W, H).shape == (H, W, 3)
+    grey = decode_color_image(png(rgb[..., 0]), W, H)
+    assert grey.shape == (H, W, 3) and np.array_equal(grey[..., 2], rgb[..., 0])
+    rgba = decode_color_image(png(np.dstack([rgb, np.full((H, W), 7, np.uint8)])), W, H)
+    assert np.array_equal(rgba, rgb), "alpha is dropped"
     with pytest.raises(InvalidInput, match="8-bit PNG or JPEG"):
-        check_color_image(png(rgb, "BMP"), W, H)
+        decode_color_image(png(rgb, "BMP"), W, H)
     with pytest.raises(InvalidInput, match="intrinsics"):
-        check_color_image(png(np.zeros((H + 2, W, 3), np.uint8)), W, H)
+        decode_color_image(png(np.zeros((H + 2, W, 3), np.uint8)), W, H)
 
 
 def png_chunk(kind: bytes, data: bytes) -> bytes:
@@ -102,9 +107,9 @@ def raw_png(width: int, height: int, bit_depth: int, color_type: int, first_chun
     (raw_png(W, H, 8, 2, first_chunk=png_chunk(b"tEXt", b"a\x00b")), "first chunk is not IHDR"),
 ])
 def test_colour_images_have_8_bits_per_channel(data, text):
-    check_color_image(raw_png(W, H, 8, 2), W, H)
+    decode_color_image(raw_png(W, H, 8, 2), W, H)
     with pytest.raises(InvalidInput, match=text):
-        check_color_image(data, W, H)
+        decode_color_image(data, W, H)
 
 
 def test_the_pixel_budget_is_checked_on_the_size_alone():
@@ -130,7 +135,8 @@ def test_base64_is_strict_but_allows_line_breaks():
     (b"[1, 2]", InvalidInput, "must be a JSON object"),
     (b"\xff\xfe", BadInput, "not valid JSON"),
     (json.dumps(body(detections=[])).encode(), InvalidInput, NO_DETECTIONS),
-    (json.dumps({k: v for k, v in body().items() if k != "detections"}).encode(), InvalidInput, NO_DETECTIONS),
+    (json.dumps(body(min_score=1.5)).encode(), InvalidInput, "min_score"),
+    (json.dumps(body(max_objects=0)).encode(), InvalidInput, "max_objects"),
     (json.dumps(body(schema_version=2)).encode(), InvalidInput, "schema_version 2"),
     (json.dumps(body(detections=[{"category": "dog", "bbox_xyxy": [0, 0, 1, 1]}])).encode(), InvalidInput,
      "detections.0.category"),
@@ -162,7 +168,17 @@ def test_multipart_meta_has_the_depth_scale_and_the_same_fields():
                                            "detections": body()["detections"]}))
     assert meta.depth_scale_m == 0.0001 and meta.camera_id == "c1" and meta.frame_id == "camera_color_optical_frame"
     with pytest.raises(InvalidInput, match=NO_DETECTIONS):
-        parse_estimate_meta(json.dumps({"intrinsics": INTR}))
+        parse_estimate_meta(json.dumps({"intrinsics": INTR, "detections": []}))
+
+
+def test_a_request_without_detections_asks_the_detector_with_its_limits():
+    fields = {k: v for k, v in body().items() if k != "detections"}
+    frame = decode_request(parse_estimate_request(json.dumps({**fields, "min_score": 0.25, "max_objects": 3})))
+    assert frame.objects == [] and frame.detect == DetectorQuery(min_score=0.25, max_objects=3)
+    default = decode_request(parse_estimate_request(json.dumps(fields)))
+    assert default.detect == DetectorQuery(DEFAULT_MIN_SCORE, MAX_OBJECTS)
+    given = decode_request(parse_estimate_request(json.dumps(body())))
+    assert given.detect is None and len(given.objects) == len(body()["detections"])
 
 
 def test_frame_annotations_become_detections():

@@ -180,7 +180,7 @@ def test_pose_estimate_json_is_the_documented_http_shape():
                 "corners_m", "error"):
         assert key in obj
     assert len(obj["corners_m"]) == 8 and obj["error"] is None
-    assert set(body["timing_ms"]) == {"decode", "model", "total"}
+    assert set(body["timing_ms"]) == {"decode", "detect", "model", "total"}
 
 
 def test_estimate_request_round_trip_and_defaults():

@@ -18,6 +18,7 @@ from fsnet.services.train import cli as train_cli
 from fsnet.services.train.detector_settings import DetectorTrainSettings
 from fsnet.services.train.settings import TrainSettings
 from fsnet.services.up import UpSettings
+from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE
 from fsnet.shared.transport.settings import RouterSettings, ZenohSettings
 
 app = typer.Typer(name="fsnet", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
@@ -86,8 +87,8 @@ def _experiment(name: str, budget: str, train: Path, val: Path | None, test: Pat
     )
     from fsnet.tools.experiments import budget as budget_of
 
-    if boxes not in ("gt", "jitter"):
-        raise fail(f"--boxes {boxes!r}: use gt or jitter")
+    if boxes not in ("gt", "jitter", "detector"):
+        raise fail(f"--boxes {boxes!r}: use gt, jitter or detector")
     for flag, path in (("--train", train), ("--val", val), ("--test", test)):
         if path is not None and not path.is_dir():
             raise fail(f"{flag} {str(path)!r} is not a folder (docs/experiments.md gives the fsnet dataset recipe)")
@@ -164,8 +165,12 @@ def evaluate(
     checkpoint: Annotated[str, typer.Option(help="'default' (the shipped model), a checkpoint or a run folder")]
     = "default",
     out: Annotated[Path, typer.Option(help="report folder")] = Path("out/eval"),
-    boxes: Annotated[str, typer.Option(help="gt: ground-truth 2D boxes; jitter: boxes jittered like training")]
-    = "gt",
+    boxes: Annotated[str, typer.Option(help="gt: ground-truth 2D boxes; jitter: boxes jittered like training; "
+                                       "detector: the 2D detector's (--detector), with its AP")] = "gt",
+    detector: Annotated[str, typer.Option(help="detector folder for --boxes detector; 'default': the shipped one")]
+    = "default",
+    min_score: Annotated[float, typer.Option(min=0, max=1, help="--boxes detector: lowest score posed, as "
+                                             "/estimate's min_score")] = DEFAULT_MIN_SCORE,
     seed: Annotated[int, typer.Option(min=0, help="seed of point sampling and box jitter")] = 0,
     max_frames: Annotated[int | None, typer.Option(min=1, help="evaluate only the first N frames")] = None,
     overlays: Annotated[int, typer.Option(min=0, help="qualitative overlay images to draw")] = 8,
@@ -178,14 +183,17 @@ def evaluate(
         raise fail(f"--boxes {boxes!r}: use gt or jitter")
     if not data.is_dir():
         raise fail(f"--data {str(data)!r} is not a folder")
-    from fsnet.shared.default_model import DefaultModelSettings
+    from fsnet.shared.default_model import DEFAULT_DETECTOR_DIR, DefaultModelSettings
     from fsnet.shared.evaluation.run import evaluate_checkpoint
     from fsnet.shared.inference.checkpoints import ModelLoadError
 
     model = settings_or_exit(DefaultModelSettings).models_dir if checkpoint == "default" else checkpoint
+    detector_dir = DEFAULT_DETECTOR_DIR if detector == "default" else Path(detector)
     try:
         summary, files = evaluate_checkpoint(model, data, out, boxes=boxes, seed=seed, max_frames=max_frames,
-                                             n_overlays=overlays, draws_per_object=draws_per_object)
+                                             n_overlays=overlays, draws_per_object=draws_per_object,
+                                             detector=detector_dir if boxes == "detector" else None,
+                                             min_score=min_score)
     except (ModelLoadError, ValueError, FileNotFoundError) as e:
         raise fail(str(e)) from None
     typer.echo((out / "metrics.md").read_text())
@@ -221,6 +229,38 @@ def bench_model(
     figures = run_model_bench(tuple(p.strip() for p in presets.split(",") if p.strip()), device=device,
                               reference=reference, progress=typer.echo)
     write_json(json_path, figures)
+
+
+@bench_app.command("detect")
+def bench_detect(
+    detector: Annotated[str, typer.Option(help="detector folder; 'default': the shipped one")] = "default",
+    checkpoint: Annotated[Path | None, typer.Option(help="pose model the started server serves (default: as fsnet "
+                                                    "serve)")] = None,
+    requests: Annotated[int, typer.Option(min=5, help="timed detections and requests")] = 40,
+    train_steps: Annotated[int, typer.Option(min=1, help="timed training steps")] = 10,
+    json_path: JsonOpt = None,
+) -> None:
+    """2D detector: latency on a 640x480 frame, POST /estimate without boxes (5 objects), training images/s."""
+    import sys
+
+    from fsnet.shared.default_model import DEFAULT_DETECTOR_DIR
+    from fsnet.shared.detection.checkpoint import DetectorCheckpointError
+    from fsnet.tools.bench.detect import run_detect_bench
+    from fsnet.tools.bench.report import write_json
+
+    command = [sys.executable, "-m", "fsnet.services", "serve", "--no-watch"]
+    command += ["--checkpoint", str(checkpoint)] if checkpoint is not None else []
+    try:
+        f = run_detect_bench(DEFAULT_DETECTOR_DIR if detector == "default" else Path(detector), command,
+                             requests, train_steps)
+    except (DetectorCheckpointError, RuntimeError) as e:
+        raise fail(str(e)) from None
+    typer.echo(f"detect, one 640x480 frame ({f['serving_threads']} torch threads): p50 {f['detect_ms_p50']:.1f} ms  "
+               f"p95 {f['detect_ms_p95']:.1f} ms")
+    typer.echo(f"POST /estimate without boxes, 5 objects: p50 {f['estimate_nobox_ms_p50_5obj']:.1f} ms  "
+               f"p95 {f['estimate_nobox_ms_p95_5obj']:.1f} ms ({f['estimate_nobox_mean_objects']:.1f} objects found)")
+    typer.echo(f"training: {f['train_images_per_s']:.1f} images/s")
+    write_json(json_path, f)
 
 
 @bench_app.command("labels")

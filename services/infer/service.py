@@ -16,6 +16,7 @@ from fsnet.shared.inference import (
     AnnouncementReloader,
     CheckpointWatcher,
     CropFn,
+    DetectorQuery,
     DetectorSlot,
     EstimateQueryable,
     Estimator,
@@ -31,6 +32,7 @@ from fsnet.shared.inference import (
     resolve_checkpoint,
 )
 from fsnet.shared.inference.crop import training_crop
+from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE
 from fsnet.shared.transport import open_session
 
 log = logging.getLogger(__name__)
@@ -79,8 +81,9 @@ class InferenceService:
                                                       s.watch_interval_s, watch=s.watch, name="fsnet-detector-watch")
             if self.detectors.current is None:
                 log.warning("no detector in %s: requests without detections get 503 until one appears", detector_dir)
+        detect = DetectorQuery(DEFAULT_MIN_SCORE, s.max_objects) if s.stream_boxes == "detector" else None
         self.stream = FrameStream(self.session, s.subscribe, self.estimator, self.metrics,
-                                  s.stream_buffer, s.max_objects) if s.subscribe else None
+                                  s.stream_buffer, s.max_objects, detect) if s.subscribe else None
         subscribers = [self.reloader.subscriber] + ([self.stream.subscriber] if self.stream else [])
         self.metrics.watch_rejected(lambda: sum(sub.stats.rejected_total for sub in subscribers))
         # Closed in reverse: inputs first, then the worker (drained), the publisher, the registry.

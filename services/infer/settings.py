@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 
@@ -63,6 +64,9 @@ class InferSettings(ZenohSettings, DefaultModelSettings):
         "most requests decoding their images at once (the others wait): decoding memory stays under about "
         "this x 8 bytes x max_image_pixels"))
     subscribe: str | None = Field(default=None, description="frames key expression to estimate, e.g. fsnet/frames/**")
+    stream_boxes: Literal["labels", "detector"] = Field(default="labels", description=(
+        "2D boxes of streamed frames that carry annotations (synthetic ones): their labels, or the detector's, "
+        "as a camera's frames get; frames without annotations always go to the detector"))
     stream_buffer: int = Field(default=2, ge=1, le=1000, description="frames kept waiting; older ones are dropped")
     model_name: str = Field(default="*", description="announcements to follow: a model name, or * for any")
     watch: bool = Field(default=True, description="reload when the checkpoint files change")

@@ -95,5 +95,5 @@ def image_tensor(rgb: np.ndarray | None, depth_m: np.ndarray | None, config: Det
                              f"{None if depth_m is None else depth_m.shape}")
         if planes and planes[0].shape[1:] != depth_m.shape:
             raise ValueError(f"rgb {tuple(planes[0].shape[1:])} and depth_m {depth_m.shape} differ in size")
-        planes.append(torch.from_numpy(np.asarray(depth_m, dtype=np.float32))[None])
+        planes.append(torch.from_numpy(np.array(depth_m, dtype=np.float32))[None])  # a copy: frames are read-only views
     return torch.cat(planes) if len(planes) > 1 else planes[0]

@@ -11,7 +11,7 @@ are never visible and were not asked for are left out.
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from tqdm import tqdm
@@ -57,7 +57,8 @@ def _overlay_name(frame: Frame) -> str:
 
 def evaluate_frames(pairs: Iterable[tuple[Frame, PoseEstimate]], out_dir: str | Path, *, n_overlays: int = 8,
                     overlay_stride: int = 1, total: int | None = None, progress: bool = True,
-                    title: str = "Evaluation", evaluator: PoseEvaluator | None = None) -> tuple[dict, list[Path]]:
+                    title: str = "Evaluation", evaluator: PoseEvaluator | None = None,
+                    detection: Callable[[], dict] | None = None) -> tuple[dict, list[Path]]:
     """Score every (frame, estimate) pair, then write metrics.json, metrics.md, plots and overlays.
 
     Args:
@@ -69,6 +70,8 @@ def evaluate_frames(pairs: Iterable[tuple[Frame, PoseEstimate]], out_dir: str | 
         progress: show a progress bar (on stderr).
         title: heading of metrics.md.
         evaluator: an evaluator to add to (e.g. with another ``sweep_step_deg``); a new one by default.
+        detection: called once every pair is scored, the summary of the 2D detector that found the
+            boxes (shared/evaluation/run.py), written under the summary's ``detection`` key.
     Returns:
         ``(summary, paths)``: the summary dict and the files written.
     """
@@ -80,4 +83,6 @@ def evaluate_frames(pairs: Iterable[tuple[Frame, PoseEstimate]], out_dir: str | 
         if len(overlays) < n_overlays and index % max(overlay_stride, 1) == 0 and records:
             overlays.append(overlay_from_frame(_overlay_name(frame), frame, estimate.objects, records))
     summary = ev.summary()
+    if detection is not None:
+        summary["detection"] = detection()
     return summary, write_report(summary, out_dir, overlays, title=title)

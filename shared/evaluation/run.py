@@ -2,9 +2,12 @@
 
 Estimates go through exactly what ``fsnet serve`` runs (shared/inference: the training crop,
 the micro-batching worker, the model registry), only without HTTP, so the numbers describe the
-service. Boxes are the ground-truth 2D boxes of the visible masks, or those boxes jittered the
-way training jitters them (the detector-like setting of the paper). Every random draw is seeded
-by (seed, frame index), so a run gives the same numbers every time.
+service. Boxes are the ground-truth 2D boxes of the visible masks, those boxes jittered the way
+training jitters them (the detector-like setting of the paper), or a 2D detector's: then the
+detector's AP is reported too, and its boxes (those scoring at least ``min_score``) are matched to
+the ground truth as the NOCS protocol matches them (greedy by score, same category, 2D IoU >= 0.5):
+a missed object fails every threshold, a detection that matches nothing is a counted false positive.
+Every random draw is seeded by (seed, frame index), so a run gives the same numbers every time.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import dataclasses
 import functools
 import json
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -20,15 +24,18 @@ import numpy as np
 
 from fsnet.shared.bop.reader import read_bop_frames
 from fsnet.shared.data.box_jitter import BoxJitterConfig, jitter_bbox
+from fsnet.shared.detection.detector import Detector
+from fsnet.shared.detection.evaluate import image_detections
+from fsnet.shared.detection.metrics import ImageDetections, detection_ap, match_detections
 from fsnet.shared.evaluation.evaluate import evaluate_frames
 from fsnet.shared.inference import Estimator, InferenceMetrics, MicroBatcher, ModelRegistry, fsnet_factory
 from fsnet.shared.inference.checkpoints import ModelLoadError, load_checkpoint_model, resolve_checkpoint
 from fsnet.shared.inference.crop import training_crop
-from fsnet.shared.inference.inputs import DecodedFrame, decode_frame_objects
+from fsnet.shared.inference.inputs import DecodedFrame, ObjectQuery, decode_frame_objects
 from fsnet.shared.messages.frame import Frame
-from fsnet.shared.messages.pose import PoseEstimate
+from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE, PoseEstimate
 
-BoxSource = Literal["gt", "jitter"]
+BoxSource = Literal["gt", "jitter", "detector"]
 def resolve_model(checkpoint: str | Path) -> Path:
     """A checkpoint directory, weights file or run folder (the CLI resolves ``default`` to the shipped model)."""
     path = Path(checkpoint)
@@ -44,22 +51,63 @@ def jittered(decoded: DecodedFrame, rng: np.random.Generator, config: BoxJitterC
     return dataclasses.replace(decoded, objects=objects)
 
 
-def estimate_frames(estimator: Estimator, frames: Iterator[Frame], boxes: BoxSource, seed: int
-                    ) -> Iterator[tuple[Frame, PoseEstimate]]:
+@dataclass
+class DetectorRecord:
+    """What the detector did over an evaluation: its AP inputs and the boxes the matching left over."""
+
+    images: list[ImageDetections] = dataclasses.field(default_factory=list)
+    false_positives: int = 0
+    missed: int = 0
+
+    def summary(self, min_score: float) -> dict:
+        ap = detection_ap(self.images)
+        return {"min_score": min_score, "mean_ap50": ap.mean_ap50, "mean_ap": ap.mean_ap,
+                "false_positives": self.false_positives, "missed": self.missed,
+                "per_category": {name: dataclasses.asdict(c) for name, c in ap.per_category.items()}}
+
+
+def matched_to_ground_truth(frame: Frame, estimate: PoseEstimate, record: DetectorRecord) -> PoseEstimate:
+    """The estimate's matched poses, each carrying its ground-truth object's instance id (see the module)."""
+    gts = [o for o in frame.meta.objects if o.bbox_xyxy is not None]
+    poses = estimate.objects
+    match = match_detections(np.array([o.bbox_xyxy for o in gts], dtype=np.float64).reshape(-1, 4),
+                             [o.category for o in gts],
+                             np.array([p.bbox_xyxy for p in poses], dtype=np.float64).reshape(-1, 4),
+                             [p.category for p in poses], np.array([p.score for p in poses], dtype=np.float64))
+    record.false_positives += len(match.false_positives)
+    record.missed += len(match.unmatched_gt)
+    kept = [poses[d].model_copy(update={"instance_id": gts[g].instance_id}) for d, g in match.pairs]
+    return estimate.model_copy(update={"objects": kept})
+
+
+def estimate_frames(estimator: Estimator, frames: Iterator[Frame], boxes: BoxSource, seed: int,
+                    detector: Detector | None = None, record: DetectorRecord | None = None,
+                    min_score: float = DEFAULT_MIN_SCORE) -> Iterator[tuple[Frame, PoseEstimate]]:
     jitter = BoxJitterConfig()
     for index, frame in enumerate(frames):
         decoded = decode_frame_objects(frame)
         if boxes == "jitter":
             decoded = jittered(decoded, np.random.default_rng([seed, index]), jitter)
+        if boxes == "detector":
+            found = detector.detect(frame.rgb, frame.depth_m)  # every box the network keeps, for the AP
+            record.images.append(image_detections(frame, found))
+            objects = [ObjectQuery(d.category, d.score, d.bbox_xyxy) for d in found if d.score >= min_score]
+            decoded = dataclasses.replace(decoded, objects=objects)
         estimate, _ = estimator.estimate(decoded)
-        yield frame, estimate
+        yield frame, (matched_to_ground_truth(frame, estimate, record) if boxes == "detector" else estimate)
 
 
 def evaluate_checkpoint(checkpoint: str | Path, data: Path, out_dir: Path, boxes: BoxSource = "gt", seed: int = 0,
                         max_frames: int | None = None, n_overlays: int = 8, progress: bool = True,
-                        draws_per_object: int = 1) -> tuple[dict, list[Path]]:
+                        draws_per_object: int = 1, detector: str | Path | None = None,
+                        min_score: float = DEFAULT_MIN_SCORE) -> tuple[dict, list[Path]]:
     """Evaluate a checkpoint on every frame of a BOP dataset, poses averaged over ``draws_per_object`` draws as
-    ``fsnet serve`` averages them; writes the report into ``out_dir``."""
+    ``fsnet serve`` averages them; writes the report into ``out_dir``. ``boxes="detector"`` takes the
+    2D boxes from the detector folder ``detector``."""
+    if boxes == "detector" and detector is None:
+        raise ValueError("--boxes detector needs a detector (--detector)")
+    found_by = Detector.load(detector) if boxes == "detector" else None
+    record = DetectorRecord() if found_by is not None else None
     path = resolve_model(checkpoint)
     model = load_checkpoint_model(path, functools.partial(fsnet_factory, draws_per_object=draws_per_object))
     metrics = InferenceMetrics()
@@ -73,15 +121,17 @@ def evaluate_checkpoint(checkpoint: str | Path, data: Path, out_dir: Path, boxes
         frames = list(read_bop_frames(data))[:max_frames]
         title = f"{model.info.version} on {data} ({boxes} boxes)"
         stride = max(1, len(frames) // max(1, n_overlays))
-        summary, files = evaluate_frames(estimate_frames(estimator, iter(frames), boxes, seed), out_dir,
-                                         n_overlays=n_overlays, overlay_stride=stride, total=len(frames),
-                                         progress=progress, title=title)
+        pairs = estimate_frames(estimator, iter(frames), boxes, seed, found_by, record, min_score)
+        summary, files = evaluate_frames(pairs, out_dir, n_overlays=n_overlays, overlay_stride=stride,
+                                         total=len(frames), progress=progress, title=title,
+                                         detection=(lambda: record.summary(min_score)) if record else None)
     finally:
         batcher.close()
         registry.close()
     provenance = {"checkpoint": str(path), "model_version": model.info.version, "sha256": model.info.sha256,
                   "data": str(data), "frames": len(frames), "boxes": boxes, "seed": seed,
-                  "draws_per_object": draws_per_object}
+                  "draws_per_object": draws_per_object,
+                  **({"detector": str(detector), "min_score": min_score} if found_by is not None else {})}
     run_json = Path(out_dir) / "run.json"
     run_json.write_text(json.dumps(provenance, indent=2) + "\n")
     return summary, [*files, run_json]

@@ -66,4 +66,19 @@ def markdown_report(summary: dict, title: str = "Evaluation") -> str:
         "AP: NOCS-style average precision over score-ranked predictions.", "",
         *_table(summary, cmp_header, cmp_row), "",
     ]
+    if summary.get("detection") is not None:
+        lines += _detection_table(summary["detection"])
     return "\n".join(lines)
+
+
+def _detection_table(detection: dict) -> list[str]:
+    """The 2D detector's COCO AP per category, and what the NOCS matching left over."""
+    lines = ["## 2D detector", "",
+             f"COCO box AP (%) over every detection the network keeps; poses above use those scoring at least "
+             f"{detection['min_score']:g}, matched greedily by score (same category, 2D IoU >= 0.5): "
+             f"{detection['missed']} objects missed, {detection['false_positives']} false positives.", "",
+             "| category | objects | detections | AP50 | AP |", "|---|---|---|---|---|"]
+    for name, c in detection["per_category"].items():
+        lines.append(f"| {name} | {c['num_gt']} | {c['num_detections']} | {c['ap50']:.1f} | {c['ap']:.1f} |")
+    lines += [f"| **mean** | | | {detection['mean_ap50']:.1f} | {detection['mean_ap']:.1f} |", ""]
+    return lines

@@ -5,7 +5,8 @@ frames arrive faster than they can be estimated the oldest waiting frame is evic
 so the callback never blocks zenoh's receive thread (frames travel with BLOCK congestion
 control, docs/messages.md) and memory never grows. One thread takes frames in arrival order and
 estimates them through the shared micro-batching worker; the detections are the frame's
-annotated 2D boxes, and each estimate carries the frame's ``seq`` and ``stamp_ns``.
+annotated 2D boxes (``detect=None``), or the server's detector's (``detect`` set, and for every frame
+without annotations, as a camera's), and each estimate carries the frame's ``seq`` and ``stamp_ns``.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import zenoh
 
 from fsnet.shared.inference.errors import InferenceError, Overloaded
 from fsnet.shared.inference.estimator import Estimator
-from fsnet.shared.inference.inputs import decode_frame_objects
+from fsnet.shared.inference.inputs import DetectorQuery, decode_frame_objects
 from fsnet.shared.inference.metrics import InferenceMetrics
 from fsnet.shared.messages import Frame, decode_frame
 from fsnet.shared.transport import DecodingSubscriber
@@ -39,8 +40,9 @@ class StreamCounts:
 
 class FrameStream:
     def __init__(self, session: zenoh.Session, key: str, estimator: Estimator, metrics: InferenceMetrics,
-                 capacity: int = 2, max_objects: int | None = None):
+                 capacity: int = 2, max_objects: int | None = None, detect: DetectorQuery | None = None):
         self.key = key
+        self._detect = detect
         self._max_objects = max_objects
         self.counts = StreamCounts()
         self._estimator = estimator
@@ -84,7 +86,7 @@ class FrameStream:
     def _estimate(self, frame: Frame) -> None:
         outcome = "estimated"
         try:
-            self._estimator.estimate(decode_frame_objects(frame))
+            self._estimator.estimate(decode_frame_objects(frame, self._detect))
         except Overloaded:
             outcome = "busy"
         except InferenceError as e:

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import base64
 import shutil
+import time
 
+import numpy as np
 import pytest
 import torch
 
@@ -14,8 +16,17 @@ from fsnet.shared.detection.config import DetectorConfig
 from fsnet.shared.detection.detector import Detector
 from fsnet.shared.detection.model import build_detector
 from fsnet.shared.inference.images import decode_color_image, decode_depth_png
-from fsnet.shared.messages import REAL275_INTRINSICS, PoseEstimate
+from fsnet.shared.messages import (
+    REAL275_INTRINSICS,
+    PoseEstimate,
+    decode_frame,
+    decode_pose_estimate,
+    encode_frame,
+    make_frame,
+)
+from fsnet.shared.transport import FRAMES_QOS, declare_publisher
 from tests.services.test_infer_support import infer_settings, multipart_parts, request_dict, running_server
+from tests.services.test_infer_zenoh import Collector, client_session, frame_bytes
 from tests.shared.test_inference_support import wait_for, write_checkpoint
 
 
@@ -130,3 +141,35 @@ def test_a_server_without_a_detector_says_so(tmp_path):
         assert meta["enabled"] and not meta["ready"]
         r = c.post("/estimate", json=without_detections(request_dict(1, with_rgb=True)))
         assert r.status_code == 503 and "no detector is loaded" in r.json()["detail"]
+
+
+@pytest.mark.parametrize("labelled", [False, True])
+def test_streamed_frames_without_labels_or_with_stream_boxes_detector_use_the_detector(tmp_path, labelled):
+    write_checkpoint(tmp_path / "runs" / "r", 1, seed=0)
+    eager_detector(tmp_path / "detector", seed=1)
+    # Frames that carry no annotations (a camera's) always go to the detector; labelled synthetic ones
+    # do when --stream-boxes detector says so.
+    settings = infer_settings(tmp_path, subscribe="fsnet/frames/**", detector=str(tmp_path / "detector"),
+                              stream_boxes="detector" if labelled else "labels")
+    payload = frame_bytes(3, n_objects=2) if labelled else encode_frame(unlabelled(decode_frame(frame_bytes(3))))
+    with running_server(settings) as server, client_session(server) as session:
+        got = Collector()
+        sub = session.declare_subscriber("fsnet/poses/render0", got)
+        publisher = declare_publisher(session, "fsnet/frames/render0", FRAMES_QOS)
+        wait_for(lambda: publisher.matching_status.matching, what="the stream subscription")
+        time.sleep(0.3)
+        publisher.put(payload)
+        wait_for(lambda: len(got.samples) == 1, what="the estimate of the frame")
+        estimate = decode_pose_estimate(got.payloads()[0])
+        frame = decode_frame(payload)
+        want = Detector.load(tmp_path / "detector").detect(frame.rgb, frame.depth_m, min_score=0.5, max_objects=64)
+        assert len(want) > 1 and [o.category for o in estimate.objects] == [d.category for d in want]
+        assert [o.score for o in estimate.objects] == pytest.approx([d.score for d in want], abs=1e-6)
+        assert all(o.instance_id is None for o in estimate.objects) and estimate.source_seq == 3
+        sub.undeclare()
+        publisher.undeclare()
+
+
+def unlabelled(frame):
+    meta = frame.meta.model_copy(update={"objects": []})
+    return make_frame(meta, np.array(frame.rgb), np.array(frame.depth), np.zeros_like(frame.mask))

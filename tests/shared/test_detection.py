@@ -13,6 +13,7 @@ from fsnet.shared.bop import read_bop_frames
 from fsnet.shared.bop.dataset import write_dataset
 from fsnet.shared.bop.writer import BopWriter
 from fsnet.shared.categories import CATEGORIES
+from fsnet.shared.default_model import DEFAULT_MODEL_DIR
 from fsnet.shared.detection.augment import augment
 from fsnet.shared.detection.checkpoint import DetectorCheckpointError, load_detector
 from fsnet.shared.detection.config import DetectorAugmentConfig, DetectorConfig, DetectorTrainConfig
@@ -21,7 +22,16 @@ from fsnet.shared.detection.detector import Detector
 from fsnet.shared.detection.evaluate import evaluate_detector
 from fsnet.shared.detection.model import build_detector, image_tensor
 from fsnet.shared.detection.train import DetectorTrainer
-from fsnet.shared.messages import REAL275_INTRINSICS
+from fsnet.shared.evaluation.run import DetectorRecord, evaluate_checkpoint, matched_to_ground_truth
+from fsnet.shared.messages import (
+    REAL275_INTRINSICS,
+    FrameMeta,
+    ObjectAnnotation,
+    PoseEstimate,
+    TimingMs,
+    failed_object_pose,
+    make_frame,
+)
 from fsnet.shared.render import (
     DepthNoiseConfig,
     FrameRenderer,
@@ -291,3 +301,35 @@ def test_training_overfits_a_tiny_rendered_set(tiny, tmp_path):
         o.bbox_xyxy is not None and o.visible_pixels >= MIN_PIXELS for f in frames for o in f.meta.objects)
     top = detector.detect(frame.rgb, frame.depth_m, min_score=0.5, max_objects=1)
     assert len(top) <= 1 and all(d.score >= 0.5 for d in top)
+    # fsnet eval --boxes detector: the detector's AP beside the poses its boxes give, matched NOCS-style.
+    by_gt, _ = evaluate_checkpoint(DEFAULT_MODEL_DIR, tiny, tmp_path / "gt", progress=False, n_overlays=0)
+    by_detector, _ = evaluate_checkpoint(DEFAULT_MODEL_DIR, tiny, tmp_path / "det", boxes="detector",
+                                         detector=tmp_path / "run", progress=False, n_overlays=0)
+    detection = by_detector["detection"]
+    assert detection["mean_ap50"] >= 90 and detection["false_positives"] <= 2
+    visible = sum(o.bbox_xyxy is not None for f in frames for o in f.meta.objects)
+    assert by_detector["n_objects"] == visible, "every visible object is scored, found or not"
+    assert "## 2D detector" in (tmp_path / "det" / "metrics.md").read_text()
+    gt_acc, det_acc = by_gt["mean"]["accuracy"]["iou25"], by_detector["mean"]["accuracy"]["iou25"]
+    assert det_acc >= gt_acc - 0.2, (gt_acc, det_acc)
+
+
+def test_detector_poses_are_matched_to_ground_truth_greedily_by_score():
+    shape = (INTR.height, INTR.width)
+    boxes = {1: [10.0, 10.0, 50.0, 50.0], 2: [80.0, 20.0, 120.0, 70.0], 3: [130.0, 60.0, 150.0, 90.0]}
+    objects = [ObjectAnnotation(instance_id=i, category=c, mesh_id=f"procedural/{c}/0", rotation=np.eye(3).tolist(),
+                                translation_m=[0, 0, 1], size_m=[0.1, 0.1, 0.1], bbox_xyxy=boxes[i],
+                                visible_fraction=1.0, visible_pixels=400)
+               for i, c in ((1, "mug"), (2, "can"), (3, "bowl"))]
+    meta = FrameMeta(source_id="r", seq=0, stamp_ns=0, intrinsics=INTR, depth_scale_m=0.001, objects=objects)
+    frame = make_frame(meta, np.zeros((*shape, 3), np.uint8), np.zeros(shape, np.uint16), np.zeros(shape, np.uint8))
+    poses = [failed_object_pose("mug", 0.6, [12.0, 12.0, 50.0, 52.0], "x"),   # the mug
+             failed_object_pose("mug", 0.9, [11.0, 10.0, 49.0, 50.0], "x"),   # the mug, higher score: wins
+             failed_object_pose("bowl", 0.8, [80.0, 20.0, 120.0, 70.0], "x"),  # on the can: wrong category
+             failed_object_pose("can", 0.7, [100.0, 45.0, 140.0, 95.0], "x")]  # IoU < 0.5 with the can
+    estimate = PoseEstimate(model_version="v", camera_id="c", frame_id="f", stamp_ns=0, objects=poses,
+                            timing_ms=TimingMs(decode=0, model=0, total=0))
+    record = DetectorRecord()
+    matched = matched_to_ground_truth(frame, estimate, record)
+    assert [(o.score, o.instance_id) for o in matched.objects] == [(0.9, 1)]
+    assert (record.false_positives, record.missed) == (3, 2)

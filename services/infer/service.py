@@ -71,7 +71,8 @@ class InferenceService:
         self.queryable = EstimateQueryable(self.session, self.estimator, self.metrics, s.api_key, s.max_objects,
                                            s.max_image_pixels)
         self.reloader = AnnouncementReloader(self.session, s.announcements_key, self.registry, self._factory,
-                                             self.metrics, s.verify_key, s.allow_unsigned_models)
+                                             self.metrics, s.verify_key, s.allow_unsigned_models,
+                                             detectors=self.detectors)
         self.watcher = CheckpointWatcher(self.checkpoint_path, registry_loader(self.registry, self._factory),
                                          s.watch_interval_s, watch=s.watch)
         self.detector_watcher = None

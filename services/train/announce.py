@@ -6,6 +6,7 @@ import hashlib
 import logging
 import threading
 import time
+from typing import Literal
 
 import zenoh
 
@@ -28,8 +29,10 @@ class ModelAnnouncer:
     """
 
     def __init__(self, session: zenoh.Session, name: str, run_name: str, preset: str, representation: str,
-                 categories: list[str], signing_key: SigningKey | None, grace_s: float = 10.0):
+                 categories: list[str], signing_key: SigningKey | None, grace_s: float = 10.0,
+                 kind: Literal["pose", "detector"] = "pose"):
         self.name = name
+        self.kind = kind
         self.run_name = run_name
         self.preset = preset
         self.representation = representation
@@ -52,8 +55,8 @@ class ModelAnnouncer:
         model_json = (saved.path / MODEL_JSON).read_bytes()
         with self._lock:
             self._current = (weights, model_json)
-        message = ModelAnnouncement(name=self.name, version=f"{self.run_name}-step{saved.step:06d}", step=saved.step,
-                                    preset=self.preset, representation=self.representation,
+        message = ModelAnnouncement(name=self.name, kind=self.kind, version=f"{self.run_name}-step{saved.step:06d}",
+                                    step=saved.step, preset=self.preset, representation=self.representation,
                                     categories=self.categories, sha256=saved.sha256, nbytes=len(weights),
                                     config_sha256=hashlib.sha256(model_json).hexdigest(),
                                     weights_key=self._weights_key, created_ns=time.time_ns())

@@ -28,22 +28,38 @@ def train(settings: TrainSettings) -> None:
 
 def train_detector(settings: DetectorTrainSettings) -> None:
     """Train the 2D detector of the six categories on BOP frames, from scratch (docs/detection.md)."""
+    from contextlib import ExitStack
+
     import torch
 
+    from fsnet.services.train.announce import ModelAnnouncer
     from fsnet.shared.bop.reader import load_category_map
     from fsnet.shared.detection.checkpoint import DetectorCheckpointError
     from fsnet.shared.detection.train import DetectorTrainer
     from fsnet.shared.pipeline.signals import stop_event_on_signals
     from fsnet.shared.train.distributed import pick_device
     from fsnet.shared.train.loop import RunExistsError
+    from fsnet.shared.transport.session import open_session
 
     if settings.torch_threads:
         torch.set_num_threads(settings.torch_threads)
+    config = settings.train_config()
     try:
-        category_map = load_category_map(settings.category_map) if settings.category_map else None
-        trainer = DetectorTrainer(settings.train_config(), settings.data, settings.out, resume=settings.resume,
-                                  device=pick_device(settings.device), category_map=category_map)
-        result = trainer.run(stop_event_on_signals())
+        with ExitStack() as stack:
+            announce = None
+            if settings.zenoh_connect or settings.zenoh_listen:  # servers follow its checkpoints
+                session = stack.enter_context(open_session(settings))
+                net = config.model
+                announcer = ModelAnnouncer(session, settings.model_name, settings.out.name, net.backbone, "fcos",
+                                           list(net.categories), settings.signing_key, settings.announce_grace_s,
+                                           kind="detector")
+                stack.callback(announcer.close)
+                announce = announcer.announce
+            category_map = load_category_map(settings.category_map) if settings.category_map else None
+            trainer = DetectorTrainer(config, settings.data, settings.out, resume=settings.resume,
+                                      device=pick_device(settings.device), category_map=category_map,
+                                      on_checkpoint=announce)
+            result = trainer.run(stop_event_on_signals())
     except (RunExistsError, DetectorCheckpointError, FileNotFoundError, ValueError) as e:
         raise fail(str(e), code=3) from None
     saved = result.last_checkpoint

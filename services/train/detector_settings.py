@@ -6,12 +6,13 @@ from pathlib import Path
 
 from pydantic import Field, field_validator
 
+from fsnet.services.train.settings import AnnounceSettings
 from fsnet.shared.config import config_field
 from fsnet.shared.detection.config import Backbone, DetectorConfig, DetectorInput, DetectorTrainConfig
-from fsnet.shared.settings import DatasetFolders, DeviceName, FsnetSettings
+from fsnet.shared.settings import DatasetFolders, DeviceName
 
 
-class DetectorTrainSettings(FsnetSettings):
+class DetectorTrainSettings(AnnounceSettings):
     data: DatasetFolders = Field(min_length=1, description="BOP dataset folders to train on")
     out: Path = Field(default=Path("runs/detector"), description="run folder: checkpoints, metrics, plots")
     category_map: Path | None = Field(default=None, description=(
@@ -30,6 +31,8 @@ class DetectorTrainSettings(FsnetSettings):
     checkpoint_every: int = config_field(DetectorTrainConfig, "checkpoint_every", "steps between checkpoints")
     keep_last: int = config_field(DetectorTrainConfig, "keep_last", "checkpoints kept")
     torch_threads: int | None = Field(default=None, ge=1, le=256, description="torch intra-op threads")
+    model_name: str = Field(default="detector", description=(
+        "announced on fsnet/models/<name> (with --zenoh-connect or --zenoh-listen), as a detector"))
 
     @field_validator("category_map")
     @classmethod

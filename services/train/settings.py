@@ -13,7 +13,35 @@ from fsnet.shared.settings import DatasetFolders, DeviceName
 from fsnet.shared.transport.settings import ZenohSettings
 
 
-class TrainSettings(ZenohSettings):
+class AnnounceSettings(ZenohSettings):
+    """What a trainer needs to announce its checkpoints on zenoh (both trainers share it)."""
+
+    model_name: str = Field(default="fsnet", description="announced on fsnet/models/<name>")
+    model_signing_key: SecretStr | None = Field(default=None, description=(
+        "base64 Ed25519 private key that signs model announcements (make a pair with fsnet keygen); "
+        "unset: announcements go out unsigned, and servers refuse them"))
+    announce_grace_s: float = Field(default=10.0, ge=0, le=3600, description=(
+        "after the last announcement, keep answering weights queries this long before exiting, so the final "
+        "checkpoint reaches the servers"))
+
+    @field_validator("model_name")
+    @classmethod
+    def _key_chunk(cls, value: str) -> str:
+        return check_key_chunk(value, "model name")
+
+    @field_validator("model_signing_key")
+    @classmethod
+    def _signing_key(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is not None:
+            SigningKey.from_base64(value.get_secret_value())
+        return value
+
+    @property
+    def signing_key(self) -> SigningKey | None:
+        return SigningKey.from_base64(self.model_signing_key.get_secret_value()) if self.model_signing_key else None
+
+
+class TrainSettings(AnnounceSettings):
     preset: Literal["cpu", "paper"] = Field(default="cpu", description="network preset")
     out: Path = Field(default=Path("runs/train"), description="run folder: checkpoints, metrics, plots")
     data: DatasetFolders = Field(default_factory=list, description="BOP dataset folders to train on")
@@ -43,13 +71,6 @@ class TrainSettings(ZenohSettings):
     replay_frames: int = Field(default=256, ge=1, description="frames held for a live stream")
     stream_timeout_s: float = Field(default=60.0, gt=0, description=(
         "longest wait for the first frames of a live stream"))
-    model_name: str = Field(default="fsnet", description="announced on fsnet/models/<name>")
-    model_signing_key: SecretStr | None = Field(default=None, description=(
-        "base64 Ed25519 private key that signs model announcements (make a pair with fsnet keygen); "
-        "unset: announcements go out unsigned, and servers refuse them"))
-    announce_grace_s: float = Field(default=10.0, ge=0, le=3600, description=(
-        "after the last announcement, keep answering weights queries this long before exiting, so the final "
-        "checkpoint reaches the servers"))
     torch_threads: int | None = Field(default=None, ge=1, le=256, description=(
         "torch intra-op threads; on a small CPU shared with renderers 1 is fastest (docs/training.md)"))
 
@@ -59,22 +80,6 @@ class TrainSettings(ZenohSettings):
         if value is not None and not value.exists():
             raise ValueError(f"{str(value)!r} does not exist")
         return value
-
-    @field_validator("model_name")
-    @classmethod
-    def _key_chunk(cls, value: str) -> str:
-        return check_key_chunk(value, "model name")
-
-    @field_validator("model_signing_key")
-    @classmethod
-    def _signing_key(cls, value: SecretStr | None) -> SecretStr | None:
-        if value is not None:
-            SigningKey.from_base64(value.get_secret_value())
-        return value
-
-    @property
-    def signing_key(self) -> SigningKey | None:
-        return SigningKey.from_base64(self.model_signing_key.get_secret_value()) if self.model_signing_key else None
 
     @model_validator(mode="after")
     def _has_a_source(self) -> TrainSettings:

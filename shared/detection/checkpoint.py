@@ -19,7 +19,8 @@ from typing import Any
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save
+from safetensors.torch import load as safetensors_load
+from safetensors.torch import save
 from torchvision.models.detection import FCOS
 
 import fsnet.shared
@@ -91,22 +92,30 @@ def load_detector(path: str | Path, device: str | torch.device = "cpu") -> tuple
     weights, description_file = folder / MODEL_WEIGHTS, folder / MODEL_JSON
     if not (weights.is_file() and description_file.is_file()):
         raise DetectorCheckpointError(f"{folder} is not a detector folder (needs {MODEL_WEIGHTS} and {MODEL_JSON})")
-    if description_file.stat().st_size > MAX_MODEL_JSON_BYTES:
-        raise DetectorCheckpointError(f"{description_file} is over {MAX_MODEL_JSON_BYTES} bytes")
+    for file, limit in ((description_file, MAX_MODEL_JSON_BYTES), (weights, MAX_WEIGHTS_BYTES)):
+        if file.stat().st_size > limit:  # refused unread
+            raise DetectorCheckpointError(f"{file} is {file.stat().st_size} bytes, over {limit}")
+    return detector_from_bytes(weights.read_bytes(), description_file.read_bytes(), str(folder), device)
+
+
+def detector_from_bytes(weights: bytes, model_json: bytes, source: str, device: str | torch.device = "cpu"
+                        ) -> tuple[FCOS, dict[str, Any]]:
+    """A detector from its two files' bytes (a folder's, or an announcement's); errors name ``source``."""
+    if len(model_json) > MAX_MODEL_JSON_BYTES or len(weights) > MAX_WEIGHTS_BYTES:
+        raise DetectorCheckpointError(f"{source}: over the size limits of a model")
     try:
-        description = json.loads(description_file.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise DetectorCheckpointError(f"{description_file}: not JSON ({e})") from None
-    config = config_from_detector_json(description, str(folder))
-    if weights.stat().st_size > MAX_WEIGHTS_BYTES:
-        raise DetectorCheckpointError(f"{weights} is {weights.stat().st_size} bytes, over {MAX_WEIGHTS_BYTES}")
+        description = json.loads(model_json)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DetectorCheckpointError(f"{source}: {MODEL_JSON} is not JSON ({e})") from None
+    config = config_from_detector_json(description, source)
     try:
-        state = load_file(str(weights), device=str(device))
-    except (SafetensorError, OSError) as e:
-        raise DetectorCheckpointError(f"{weights}: unreadable safetensors ({e})") from None
+        state = safetensors_load(weights)
+    except (SafetensorError, OSError, ValueError) as e:
+        raise DetectorCheckpointError(f"{source}: unreadable safetensors ({e})") from None
     model = build_detector(config)  # bounded config fields keep this network small, whatever the file says
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as e:
-        raise DetectorCheckpointError(f"{weights} does not fit the network of {description_file}: {e}") from None
+        raise DetectorCheckpointError(f"{source}: the weights do not fit the network of its {MODEL_JSON}: {e}"
+                                      ) from None
     return model.to(device).eval(), description

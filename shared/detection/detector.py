@@ -29,8 +29,10 @@ class Detection:
 class Detector:
     """A loaded detector. ``detect`` is safe to call from several threads (one forward at a time)."""
 
-    def __init__(self, model: torch.nn.Module, description: dict[str, Any], source: str = "memory"):
+    def __init__(self, model: torch.nn.Module, description: dict[str, Any], source: str = "memory",
+                 version: str | None = None):
         self.model = model.eval()
+        self.version = version  # set by who knows it (an announcement); else derived from the metadata
         self.description = description
         self.config = config_from_detector_json(description, source)
         self.source = source

@@ -10,10 +10,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from fsnet.shared.detection.checkpoint import detector_from_bytes
 from fsnet.shared.detection.detector import Detector
 from fsnet.shared.inference.registry import LoadEvent
 
@@ -23,6 +25,8 @@ _WARM_SIZE = (48, 64)  # (height, width) of the blank frame a candidate must get
 
 
 def _version(detector: Detector) -> str:
+    if detector.version is not None:
+        return detector.version
     metadata = detector.description.get("metadata", {})
     run, step = metadata.get("run"), metadata.get("step")
     return f"{run}-step{int(step):06d}" if run is not None and isinstance(step, int) else Path(detector.source).name
@@ -47,10 +51,21 @@ class DetectorSlot:
 
     def load(self, path: str | Path) -> bool:
         """Load the detector in ``path`` and serve it; False (the previous one kept) when it fails."""
-        origin = str(path)
+        return self._swap(str(path), lambda: Detector.load(path))
+
+    def load_announced(self, origin: str, version: str, fetch: Callable[[], tuple[bytes, bytes]]) -> bool:
+        """Serve the detector whose ``model.safetensors`` and ``model.json`` bytes ``fetch`` returns (an
+        announcement's, already checked against its digests); False (the previous one kept) when it fails."""
+        def build() -> Detector:
+            weights, model_json = fetch()
+            model, description = detector_from_bytes(weights, model_json, origin)
+            return Detector(model, description, origin, version=version)
+        return self._swap(origin, build)
+
+    def _swap(self, origin: str, build: Callable[[], Detector]) -> bool:
         with self._lock:
             try:
-                candidate = Detector.load(path)
+                candidate = build()
                 height, width = _WARM_SIZE
                 candidate.detect(np.zeros((height, width, 3), np.uint8), np.zeros((height, width), np.float32))
             except Exception as e:  # every failure of a candidate is reported; the served detector stays

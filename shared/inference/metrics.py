@@ -40,7 +40,8 @@ class InferenceMetrics:
         self.model_info = Gauge("fsnet_model_info", "1 for the model version being served", ["version"], registry=r)
         self.reloads = Counter("fsnet_model_reloads", "model loads by result (ok, failed)", ["result"], registry=r)
         self.announcements = Counter("fsnet_model_announcements", "model announcements by result (accepted, "
-                                     "unsigned, bad_signature, no_key, wrong_key, replayed)", ["result"], registry=r)
+                                     "unsigned, bad_signature, no_key, wrong_key, replayed, no_detector)", ["result"],
+                                     registry=r)
         self.queries = Counter("fsnet_estimate_queries", "fsnet/estimate queries by result (ok, unauthorized, "
                                "busy, error)", ["result"], registry=r)
         self.published = Counter("fsnet_poses_published", "pose estimates published on zenoh", registry=r)

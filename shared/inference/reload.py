@@ -15,6 +15,7 @@ import hashlib
 import logging
 import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ from fsnet.shared.inference.checkpoints import (
     parse_model_json,
     recorded_crop,
 )
+from fsnet.shared.inference.detector_slot import DetectorSlot
 from fsnet.shared.inference.metrics import InferenceMetrics
 from fsnet.shared.inference.model import ModelFactory, ModelIdentity, PoseModel
 from fsnet.shared.inference.registry import ModelRegistry
@@ -87,7 +89,19 @@ class CheckpointWatcher:
 
 def fetch_announced_model(session: zenoh.Session, announcement: ModelAnnouncement, factory: ModelFactory,
                           timeout_s: float = 30.0) -> PoseModel:
-    """Query the announced weights, check them against the announcement's size and digests, build the model.
+    """Query the announced weights, check them against the announcement's size and digests, build the model."""
+    weights, config = fetch_announced_bytes(session, announcement, timeout_s)
+    key = announcement.weights_key
+    model_json = parse_model_json(config, key)
+    identity = ModelIdentity(announcement.version, announcement.sha256, key, recorded_crop(model_json),
+                             config_sha256=announcement.config_sha256)
+    return build_model(weights, model_json, identity, factory)
+
+
+def fetch_announced_bytes(session: zenoh.Session, announcement: ModelAnnouncement, timeout_s: float = 30.0
+                          ) -> tuple[bytes, bytes]:
+    """Query the announced weights: the ``model.safetensors`` and ``model.json`` bytes, each checked against
+    the announcement's size and digests.
 
     Whoever answers the query, the bytes are only used if they are the ones the (verified) announcement names.
     """
@@ -106,10 +120,7 @@ def fetch_announced_model(session: zenoh.Session, announcement: ModelAnnouncemen
         config = reply.ok.attachment.to_bytes()
         if hashlib.sha256(config).hexdigest() != announcement.config_sha256:
             raise ModelLoadError(f"{key}: model.json does not match the announced config_sha256")
-        model_json = parse_model_json(config, key)
-        identity = ModelIdentity(announcement.version, sha256, key, recorded_crop(model_json),
-                                 config_sha256=announcement.config_sha256)
-        return build_model(weights, model_json, identity, factory)
+        return weights, config
     raise ModelLoadError(f"no reply from {key} within {timeout_s:.0f} s")
 
 
@@ -118,14 +129,21 @@ class AnnouncementReloader:
 
     Refused before anything is fetched, counted in ``fsnet_model_announcements_total{result}`` and
     logged: announcements not signed by ``verify_key`` (unless ``allow_unsigned``, development only),
-    one published on another model's key, and replays (not newer than the last one accepted for that
-    model name, so an old signed announcement cannot roll a server back).
+    one published on another model's key, replays (not newer than the last one accepted for that
+    model name, so an old signed announcement cannot roll a server back), and detectors announced to
+    a server that runs none (``detectors`` None).
+
+    A pose model goes to the registry's loader thread; a detector (``kind`` "detector") is fetched and
+    loaded on this reloader's own thread into ``detectors``, which keeps its detector if the candidate
+    fails. Neither ever runs in zenoh's callback.
     """
 
     def __init__(self, session: zenoh.Session, key: str, registry: ModelRegistry, factory: ModelFactory,
                  metrics: InferenceMetrics, verify_key: VerifyKey | None, allow_unsigned: bool = False,
-                 timeout_s: float = 30.0):
+                 timeout_s: float = 30.0, detectors: DetectorSlot | None = None):
         self._session = session
+        self._detectors = detectors
+        self._detector_loads = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fsnet-detector-fetch")
         self._registry = registry
         self._factory = factory
         self._metrics = metrics
@@ -141,6 +159,9 @@ class AnnouncementReloader:
         if sample_key != models_key(announcement.name):
             raise AnnouncementRefused("wrong_key", f"announcement of {announcement.name!r} arrived on {sample_key}")
         verify_announcement(announcement, self._verify_key, self._allow_unsigned)
+        if announcement.kind == "detector" and self._detectors is None:
+            raise AnnouncementRefused("no_detector", f"detector {announcement.version!r} announced, but this server "
+                                      "runs no detector (--detector none)")
         newest = self._newest_ns.get(announcement.name, -1)
         if announcement.created_ns <= newest:
             raise AnnouncementRefused("replayed", f"announcement {announcement.version!r} is not newer than the "
@@ -155,6 +176,10 @@ class AnnouncementReloader:
             return
         self._newest_ns[announcement.name] = announcement.created_ns
         self._metrics.announcements.labels(result="accepted").inc()
+        if announcement.kind == "detector":
+            log.info("detector %s announced, fetching %s", announcement.version, announcement.weights_key)
+            self._detector_loads.submit(self._load_detector, announcement)
+            return
         current = self._registry.current
         if current is not None and (current.info.sha256, current.info.config_sha256) == (
                 announcement.sha256, announcement.config_sha256):
@@ -164,5 +189,10 @@ class AnnouncementReloader:
         self._registry.request_load(announcement.weights_key, lambda: fetch_announced_model(
             self._session, announcement, self._factory, self._timeout_s))
 
+    def _load_detector(self, announcement: ModelAnnouncement) -> None:
+        self._detectors.load_announced(announcement.weights_key, announcement.version,
+                                       lambda: fetch_announced_bytes(self._session, announcement, self._timeout_s))
+
     def close(self) -> None:
         self.subscriber.close()
+        self._detector_loads.shutdown(wait=True, cancel_futures=True)

@@ -29,6 +29,8 @@ _Label = Annotated[str, Field(min_length=1, max_length=64, pattern=KEY_CHUNK_PAT
 class ModelAnnouncement(Message):
     schema_version: Literal[1] = SCHEMA_VERSION
     name: _Label = Field(description="model name, the last chunk of the key expression")
+    kind: Literal["pose", "detector"] = Field(default="pose", description=(
+        "what the weights are: the FS-Net pose network, or the 2D detector (docs/detection.md)"))
     version: str = Field(min_length=1, max_length=128, pattern=r"^[^\x00-\x1f\x7f]+$",
                          description="unique version string, e.g. '<run>-step000500'; no control characters")
     step: int = Field(ge=0, description="training step of the checkpoint")

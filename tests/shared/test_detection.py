@@ -268,7 +268,7 @@ def test_loading_refuses_what_is_not_this_detector(tiny, tmp_path):
     shutil.copytree(good, wider)
     (wider / "model.json").write_text(json.dumps({**description, "config": {**description["config"],
                                                                            "fpn_channels": 128}}))
-    cases[wider] = "does not fit the network"
+    cases[wider] = "do not fit the network"
     broken = tmp_path / "broken"
     shutil.copytree(good, broken)
     (broken / "model.json").write_text("{not json")

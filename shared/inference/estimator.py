@@ -108,7 +108,9 @@ class Estimator:
             raise InvalidInput("this server runs no 2D detector (--detector none): give detections")
         detector = self._detectors.current
         if detector is None:
-            raise NotReady("no detector is loaded yet; see GET /v2/models/detector")
+            raise InvalidInput("no detector is loaded (GET /v2/models/detector says why): train one with fsnet "
+                               "train-detector and start fsnet serve with --detector <its run folder>, place one in "
+                               "models/default-detector, or give detections")
         reads = detector.config.input
         if reads != "depth" and frame.rgb is None:
             raise InvalidInput(f"this server's detector reads colour ({reads} input): send rgb with the request, "

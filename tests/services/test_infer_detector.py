@@ -98,6 +98,11 @@ def test_min_score_and_max_objects_cut_the_detections(server, client):
     assert high == [o for o in everything if o["score"] >= threshold][:len(high)] and len(high) >= 1
 
 
+def test_nothing_above_min_score_is_an_empty_answer(client):
+    r = client.post("/estimate", json=without_detections(request_dict(1, with_rgb=True), min_score=1.0))
+    assert r.status_code == 200 and r.json()["objects"] == []
+
+
 def test_multipart_without_detections_gives_the_same_answer(client):
     body = without_detections(request_dict(2, seed=5, with_rgb=True))
     as_json = client.post("/estimate", json=body).json()["objects"]
@@ -140,7 +145,7 @@ def test_a_server_without_a_detector_says_so(tmp_path):
         meta = c.get("/v2/models/detector").json()
         assert meta["enabled"] and not meta["ready"]
         r = c.post("/estimate", json=without_detections(request_dict(1, with_rgb=True)))
-        assert r.status_code == 503 and "no detector is loaded" in r.json()["detail"]
+        assert r.status_code == 422 and "--detector" in r.json()["detail"], r.text
 
 
 @pytest.mark.parametrize("labelled", [False, True])

@@ -20,7 +20,7 @@ from typing import Literal
 from pydantic import Field, field_validator
 from pydantic_settings import SettingsConfigDict
 
-from fsnet.shared.default_model import DEFAULT_MODEL_DIR
+from fsnet.shared.default_model import DEFAULT_DETECTOR_DIR, DEFAULT_MODEL_DIR
 from fsnet.shared.messages.frame import decode_frame
 from fsnet.shared.messages.keys import FRAMES_ALL, MODELS_ALL, POSES_ALL
 from fsnet.shared.messages.model import decode_model_announcement
@@ -127,6 +127,8 @@ def child_commands(plan: UpSettings, target_steps: int) -> dict[str, list[str]]:
         train += ["--init-from", str(DEFAULT_MODEL_DIR)]
     serve = [*fsnet, "serve", "--host", plan.host, "--port", str(plan.port), "--subscribe", FRAMES_ALL,
              "--torch-threads", "1", *plan.zenoh_client()]
+    if (DEFAULT_DETECTOR_DIR / MODEL_WEIGHTS).is_file():  # the rendered frames are then posed as a camera's are
+        serve += ["--stream-boxes", "detector"]
     if plan.gate_scenes:
         # The server serves <run>/promoted only (the default model until a checkpoint beats it), and that
         # model is the gate's bar, from scratch or not; with no model yet, the first checkpoint is promoted.

@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from fsnet.shared.categories import is_symmetric
+from fsnet.shared.detection.metrics import match_detections
 from fsnet.shared.geometry.rotations import rotation_error_deg
 from fsnet.shared.messages.frame import FrameMeta, ObjectAnnotation
 from fsnet.shared.messages.model import ModelAnnouncement
-from fsnet.shared.messages.pose import PoseEstimate
+from fsnet.shared.messages.pose import ObjectPose, PoseEstimate
 from fsnet.shared.train.metrics import METRICS_CSV
 from fsnet.shared.train.promotion_log import PromotionDecision, read_decisions, served_score
 
@@ -61,6 +62,22 @@ class StatusSnapshot:
         return f" | gate: served {served}{last}"
 
 
+def _with_truth(objects: list[ObjectPose], gt: dict[int, ObjectAnnotation]
+                ) -> list[tuple[ObjectPose, ObjectAnnotation]]:
+    """Each pose with its ground-truth object: by ``instance_id`` (boxes from the labels), else (boxes from
+    the detector) by the NOCS matching, greedy by score at 2D IoU >= 0.5 (shared/detection/metrics.py)."""
+    pairs = [(o, gt[o.instance_id]) for o in objects if o.instance_id is not None and o.instance_id in gt]
+    detected = [o for o in objects if o.instance_id is None]
+    visible = [a for a in gt.values() if a.bbox_xyxy is not None]
+    if detected and visible:
+        match = match_detections(np.array([a.bbox_xyxy for a in visible], dtype=np.float64),
+                                 [a.category for a in visible],
+                                 np.array([o.bbox_xyxy for o in detected], dtype=np.float64),
+                                 [o.category for o in detected], np.array([o.score for o in detected]))
+        pairs += [(detected[d], visible[g]) for d, g in match.pairs]
+    return pairs
+
+
 class PipelineStatus:
     def __init__(self, run_dir: Path | None = None):
         self._lock = threading.Lock()
@@ -88,9 +105,8 @@ class PipelineStatus:
             gt = self._gt.get((estimate.camera_id, estimate.source_seq)) if estimate.source_seq is not None else None
             if gt is None:
                 return
-            for obj in estimate.objects:
-                truth = gt.get(obj.instance_id) if obj.instance_id is not None else None
-                if truth is None or obj.rotation is None or obj.translation_m is None:
+            for obj, truth in _with_truth(estimate.objects, gt):
+                if obj.rotation is None or obj.translation_m is None:
                     continue
                 handle = True if truth.handle_visible is None else truth.handle_visible
                 rot = float(rotation_error_deg(np.asarray(obj.rotation), truth.rotation_matrix(),

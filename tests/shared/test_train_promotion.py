@@ -9,11 +9,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from fsnet.shared.data.crop import CropConfig
 from fsnet.shared.default_model import DEFAULT_MODEL_DIR
+from fsnet.shared.messages import REAL275_INTRINSICS, FrameMeta, ObjectAnnotation, PoseEstimate, TimingMs, object_pose
 from fsnet.shared.model.checkpoint import save_model
 from fsnet.shared.model.presets import preset_config
 from fsnet.shared.pipeline.status import PipelineStatus
@@ -112,3 +114,21 @@ def test_scoring_leaves_the_training_random_stream_alone(validator, random_model
     before = torch.get_rng_state()
     PromotionGate(validator, tmp_path).score(random_model)
     assert torch.equal(torch.get_rng_state(), before)
+
+
+def test_status_matches_detector_poses_to_the_ground_truth_by_their_boxes():
+    status = PipelineStatus()
+    truth = [ObjectAnnotation(instance_id=i, category="mug", mesh_id="procedural/mug/0", rotation=np.eye(3).tolist(),
+                              translation_m=[0.0, 0.0, 1.0], size_m=[0.1, 0.1, 0.1], bbox_xyxy=box,
+                              visible_fraction=1.0, visible_pixels=100)
+             for i, box in ((1, [0.0, 0.0, 10.0, 10.0]), (2, [50.0, 50.0, 60.0, 60.0]))]
+    status.on_frame(FrameMeta(source_id="cam", seq=4, stamp_ns=0, intrinsics=REAL275_INTRINSICS, objects=truth))
+    turned = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # 90° about X: an error of 90°
+    poses = [object_pose("mug", 0.9, [50.0, 50.0, 60.0, 61.0], turned, np.array([0.0, 0.0, 1.01]),
+                         np.full(3, 0.1)),  # detected (no instance id): matched to object 2 by its box
+             object_pose("mug", 0.8, [200.0, 200.0, 210.0, 210.0], np.eye(3), np.zeros(3), np.full(3, 0.1))]
+    status.on_pose(PoseEstimate(model_version="v", camera_id="cam", frame_id="f", stamp_ns=0, source_seq=4,
+                                objects=poses, timing_ms=TimingMs(decode=0, model=0, total=0)))
+    snap = status.snapshot()
+    assert snap.matched_objects == 1, "the false positive is not scored"
+    assert snap.rot_err_deg == pytest.approx(90.0) and snap.trans_err_cm == pytest.approx(1.0)

@@ -44,7 +44,7 @@ class DetectorConfig(Config):
     """
 
     categories: tuple[str, ...] = CATEGORIES
-    input: DetectorInput = "rgbd"
+    input: DetectorInput = "depth"
     backbone: Backbone = "mobilenet_v3_small"
     max_side_px: int = bounded(320, ge=64, le=2048)
     fpn_channels: int = bounded(64, ge=32, le=512)

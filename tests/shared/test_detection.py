@@ -225,7 +225,7 @@ def test_dataset_samples_are_scaled_to_the_network(tiny):
     frames = DetectionFrames([tiny], small_run())
     image, target, _ = frames[SampleKey(0, None)]
     frame = frames.frame(0)
-    assert image.shape == (4, 72, 96)  # 160 x 120 read at a longer side of 96
+    assert image.shape == (small_run().model.in_channels, 72, 96)  # 160 x 120 read at a longer side of 96
     want, _ = frame_targets(frame, DetectorConfig(), MIN_PIXELS)
     assert torch.allclose(target["boxes"], want["boxes"] * 0.6, atol=1e-4)
 

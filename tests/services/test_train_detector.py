@@ -48,7 +48,7 @@ def test_a_run_refuses_to_overwrite_and_resumes(frames, tmp_path):
     assert "step 2," in first.stdout and latest_checkpoint(out).name == "step-000002"
     again = run([*common, "--steps", "3"])
     assert again.returncode == 3 and "--resume" in again.stderr
-    changed = run([*common, "--steps", "3", "--resume", "--input", "depth"])
+    changed = run([*common, "--steps", "3", "--resume", "--input", "rgb"])
     assert changed.returncode == 3 and "another configuration" in changed.stderr
     resumed = run([*common, "--steps", "3", "--resume"])
     assert resumed.returncode == 0, resumed.stderr[-2000:]

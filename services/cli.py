@@ -241,6 +241,7 @@ def bench_detect(
     json_path: JsonOpt = None,
 ) -> None:
     """2D detector: latency on a 640x480 frame, POST /estimate without boxes (5 objects), training images/s."""
+    import logging
     import sys
 
     from fsnet.shared.default_model import DEFAULT_DETECTOR_DIR
@@ -248,6 +249,7 @@ def bench_detect(
     from fsnet.tools.bench.detect import run_detect_bench
     from fsnet.tools.bench.report import write_json
 
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # a line per request would bury the figures
     command = [sys.executable, "-m", "fsnet.services", "serve", "--no-watch"]
     command += ["--checkpoint", str(checkpoint)] if checkpoint is not None else []
     try:

@@ -4,8 +4,9 @@ All three on frames rendered for the run (640 x 480, REAL275 camera, five object
 
 - ``detect_ms_p50``: one frame through :class:`Detector.detect` with the torch threads ``fsnet serve``
   uses (the serving configuration);
-- ``estimate_nobox_ms_p50_5obj``: ``POST /estimate`` without detections (``max_objects`` 5), whole
-  round trip from a client, against a real server started for the run;
+- ``estimate_nobox_ms_p50_5obj``: ``POST /estimate`` without detections (``max_objects`` 5,
+  ``min_score`` 0: the detector's five best boxes), whole round trip from a client, against a real
+  server started for the run;
 - ``train_images_per_s``: steps of :class:`DetectorTrainer` with the default recipe, after warm-up.
 """
 
@@ -71,7 +72,8 @@ def _detect_latencies(detector: Detector, frames: list[Frame], repeats: int) -> 
 
 
 def _nobox_body(frame: Frame) -> bytes:
-    body = {"camera_id": "bench", "intrinsics": frame.meta.intrinsics.model_dump(), "max_objects": 5,
+    # The detector's five best boxes whatever their scores: five objects posed, whoever trained it.
+    body = {"camera_id": "bench", "intrinsics": frame.meta.intrinsics.model_dump(), "max_objects": 5, "min_score": 0.0,
             "depth": {"png_base64": base64.b64encode(encode_depth_png(frame.depth_m)).decode(), "scale_m": 0.001},
             "rgb": {"png_base64": base64.b64encode(encode_color_png(frame.rgb)).decode()}}
     return json.dumps(body).encode()

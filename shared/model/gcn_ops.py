@@ -22,6 +22,13 @@ gcn3d.py (the benchmark's baseline, and the ground truth of the tests); ``native
 C++ kernel (CPU, float32/float64); ``torch`` loops over the K neighbours keeping a running maximum
 (any device, the CUDA path and the CPU fallback). Both fast ones store only the arg-max neighbour
 (uint8) for the backward pass.
+
+The fast kernels are ``torch.library`` custom ops: ``fsnet::knn``, ``fsnet::gcn_aggregate`` (out and
+arg-max) and its backward ``fsnet::gcn_aggregate_backward``, each with a fake (shape) implementation, so
+``torch.compile`` and ``torch.export`` see opaque ops instead of raw data pointers. An op's ``backend``
+argument asks for a kernel; it runs ``native`` where that is possible (a CPU tensor of float32/float64 and
+the library built), else ``torch``, so an exported program that names ``native`` runs on any machine.
+The ``torch`` kernels are also what an ONNX graph computes in their place (shared/export/onnx.py).
 """
 
 from __future__ import annotations
@@ -58,16 +65,17 @@ def _native_fn(name: str, dtype: torch.dtype):
     return getattr(lib, f"fsnet_{name}_{_NATIVE_DTYPES[dtype]}")
 
 
-def _use_native(backend: Backend, tensor: torch.Tensor, dtype: torch.dtype | None = None) -> bool:
-    """Whether to run the native kernel: asked for, and the data is CPU float32/float64.
-
-    Other dtypes (bfloat16 under autocast) take the torch kernels; another device is a caller's error.
-    """
-    if backend != "native":
-        return False
-    if tensor.device.type != "cpu":
+def _check_backend(backend: Backend, tensor: torch.Tensor) -> None:
+    """Asking for the native kernels with data on another device than the CPU is a caller's error."""
+    if backend == "native" and tensor.device.type != "cpu":
         raise ValueError(f"the native backend runs on the CPU, got a tensor on {tensor.device}")
-    return (dtype or tensor.dtype) in _NATIVE_DTYPES
+
+
+def _runs_native(backend: str, tensor: torch.Tensor) -> bool:
+    """Whether an op asked for ``backend`` runs the native kernel on ``tensor``: CPU float32/float64 where the
+    library built. Other dtypes (bfloat16 under autocast) and devices take the torch kernels."""
+    return (backend == "native" and tensor.device.type == "cpu" and tensor.dtype in _NATIVE_DTYPES
+            and native_available())
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -84,7 +92,7 @@ def knn_indices(query: torch.Tensor, ref: torch.Tensor, k: int, exclude_self: bo
             the reference set itself (``Nq == Nr``) and point ``i`` is never its own neighbour.
         k: neighbours per point, ``k <= Nr - exclude_self``.
     Returns:
-        (B, Nq, k) int64 indices into ``ref``, nearest first.
+        (B, Nq, k) int64 indices into ``ref``, nearest first; equal distances keep the lower index.
     """
     B, Nq, _ = query.shape
     Nr = ref.shape[1]
@@ -92,19 +100,47 @@ def knn_indices(query: torch.Tensor, ref: torch.Tensor, k: int, exclude_self: bo
         raise ValueError("exclude_self needs the query set to be the reference set")
     if not 1 <= k <= Nr - int(exclude_self):
         raise ValueError(f"cannot take {k} neighbours among {Nr} points (exclude_self={exclude_self})")
-    with torch.no_grad():
-        if _use_native(backend, query):
-            q = query.detach().contiguous()
-            r = ref.detach().contiguous()
-            out = torch.empty(B, Nq, k, dtype=torch.int64)
-            _native_fn("knn", q.dtype)(_ptr(q), _ptr(r), B, Nq, Nr, k, int(exclude_self), _ptr(out),
-                                       torch.get_num_threads())
-            return out
-        # Explicit differences, not the |a|^2 + |b|^2 - 2ab expansion: exact for nearby points.
-        dist = torch.cdist(query, ref, compute_mode="donot_use_mm_for_euclid_dist")
-        if exclude_self:
-            dist.diagonal(dim1=1, dim2=2).fill_(float("inf"))
-        return dist.topk(k, dim=-1, largest=False, sorted=True).indices
+    _check_backend(backend, query)
+    return torch.ops.fsnet.knn(query.detach(), ref.detach(), k, exclude_self, backend)
+
+
+def squared_distances(query: torch.Tensor, ref: torch.Tensor, exclude_self: bool) -> torch.Tensor:
+    """(B, Nq, 3), (B, Nr, 3) -> (B, Nq, Nr) squared distances, ``inf`` on the diagonal with ``exclude_self``.
+
+    Explicit differences summed x, y, z in that order, each operation rounded (not the |a|^2 + |b|^2 - 2ab
+    expansion, which is inexact for nearby points): the bits of the native kernel, so both find the same
+    neighbours, ties included.
+    """
+    d = None
+    for axis in range(3):
+        diff = ref[:, None, :, axis] - query[:, :, None, axis]
+        d = diff * diff if d is None else d + diff * diff
+    if exclude_self:
+        n = query.shape[1]
+        d = d.masked_fill(torch.eye(n, dtype=torch.bool, device=d.device), float("inf"))
+    return d
+
+
+def knn_torch(query: torch.Tensor, ref: torch.Tensor, k: int, exclude_self: bool) -> torch.Tensor:
+    """The torch kernel of :func:`knn_indices`: a stable sort keeps the lower index among equal distances."""
+    return squared_distances(query, ref, exclude_self).argsort(dim=-1, stable=True)[..., :k].contiguous()
+
+
+@torch.library.custom_op("fsnet::knn", mutates_args=())
+def _knn_op(query: torch.Tensor, ref: torch.Tensor, k: int, exclude_self: bool, backend: str) -> torch.Tensor:
+    if not _runs_native(backend, query):
+        return knn_torch(query, ref, k, exclude_self)
+    B, Nq, _ = query.shape
+    q, r = query.contiguous(), ref.to(query.dtype).contiguous()
+    out = torch.empty(B, Nq, k, dtype=torch.int64)
+    _native_fn("knn", q.dtype)(_ptr(q), _ptr(r), B, Nq, ref.shape[1], k, int(exclude_self), _ptr(out),
+                               torch.get_num_threads())
+    return out
+
+
+@_knn_op.register_fake
+def _knn_fake(query, ref, k, exclude_self, backend):
+    return query.new_empty(query.shape[0], query.shape[1], k, dtype=torch.int64)
 
 
 def gather_points(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
@@ -161,7 +197,7 @@ def gcn_aggregate_reference(dirs: torch.Tensor, nbr: torch.Tensor, support: torc
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Aggregation: fast implementations (one autograd.Function, two kernels)
+# Aggregation: fast implementations (custom ops with a custom backward, two kernels each)
 # ---------------------------------------------------------------------------------------------------------
 
 def _torch_forward(dirs, nbr, support, linear_out, channels):
@@ -218,6 +254,7 @@ def _native_forward(dirs, nbr, support, linear_out, channels):
     SC = support.shape[1]
     S = SC // channels
     dtype = dirs.dtype
+    dirs, nbr, support = dirs.contiguous(), nbr.contiguous(), support.contiguous()
     out = torch.empty(B, N, channels, dtype=dtype)
     arg = torch.empty(B, N, SC, dtype=torch.uint8)
     if linear_out is None:
@@ -240,6 +277,7 @@ def _native_backward(dirs, nbr, support, linear_out, channels, grad_out, arg, ne
     SC = support.shape[1]
     S = SC // channels
     dtype = dirs.dtype
+    dirs, nbr, support = dirs.contiguous(), nbr.contiguous(), support.contiguous()
     grad_support = torch.empty_like(support)
     grad_linear = None
     feat = None
@@ -258,31 +296,54 @@ def _native_backward(dirs, nbr, support, linear_out, channels, grad_out, arg, ne
     return grad_linear, grad_support
 
 
-class _Aggregate(torch.autograd.Function):
-    """The aggregation with a custom backward that needs only the arg-max neighbour per output."""
+@torch.library.custom_op("fsnet::gcn_aggregate", mutates_args=())
+def _aggregate_op(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor, linear_out: torch.Tensor | None,
+                  channels: int, backend: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """(out (B, N, C), arg-max neighbour (B, N, S * C) uint8): the aggregation and what its backward needs."""
+    run = _native_forward if _runs_native(backend, dirs) else _torch_forward
+    return run(dirs, nbr, support, linear_out, channels)
 
-    @staticmethod
-    def forward(ctx, dirs, nbr, support, linear_out, channels, backend):
-        run = _native_forward if backend == "native" else _torch_forward
-        with torch.no_grad():
-            out, arg = run(dirs, nbr, support, linear_out, channels)
-        ctx.save_for_backward(dirs, nbr, support, linear_out, arg)
-        ctx.channels = channels
-        ctx.backend = backend
-        ctx.has_linear = linear_out is not None
-        return out
 
-    @staticmethod
-    def backward(ctx, grad_out):
-        dirs, nbr, support, linear_out, arg = ctx.saved_tensors
-        if not ctx.has_linear:
-            linear_out = None
-        need_feat = linear_out is not None and ctx.needs_input_grad[3]
-        run = _native_backward if ctx.backend == "native" else _torch_backward
-        with torch.no_grad():
-            grad_linear, grad_support = run(dirs, nbr, support, linear_out, ctx.channels, grad_out, arg,
-                                            need_feat)
-        return None, None, grad_support, grad_linear, None, None
+@_aggregate_op.register_fake
+def _aggregate_fake(dirs, nbr, support, linear_out, channels, backend):
+    B, N = dirs.shape[:2]
+    return dirs.new_empty(B, N, channels), dirs.new_empty(B, N, support.shape[1], dtype=torch.uint8)
+
+
+@torch.library.custom_op("fsnet::gcn_aggregate_backward", mutates_args=())
+def _aggregate_backward_op(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor,
+                           linear_out: torch.Tensor | None, channels: int, grad_out: torch.Tensor,
+                           arg: torch.Tensor, need_feat: bool, backend: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """(grad of linear_out, or an empty tensor where not needed; grad of support)."""
+    run = _native_backward if _runs_native(backend, dirs) else _torch_backward
+    grad_linear, grad_support = run(dirs, nbr, support, linear_out, channels, grad_out, arg, need_feat)
+    return (support.new_empty(0) if grad_linear is None else grad_linear), grad_support
+
+
+@_aggregate_backward_op.register_fake
+def _aggregate_backward_fake(dirs, nbr, support, linear_out, channels, grad_out, arg, need_feat, backend):
+    grad_linear = support.new_empty(0) if linear_out is None or not need_feat else linear_out.new_empty(
+        linear_out.shape)
+    return grad_linear, support.new_empty(support.shape)
+
+
+def _aggregate_setup(ctx, inputs, output) -> None:
+    dirs, nbr, support, linear_out, channels, backend = inputs
+    ctx.save_for_backward(dirs, nbr, support, linear_out, output[1])
+    ctx.channels, ctx.backend, ctx.has_linear = channels, backend, linear_out is not None
+
+
+def _aggregate_backward(ctx, grad_out, _grad_arg):
+    """Only the arg-max neighbour of every output is needed (no gradient into directions or indices)."""
+    dirs, nbr, support, linear_out, arg = ctx.saved_tensors
+    need_feat = ctx.has_linear and ctx.needs_input_grad[3]
+    grad_linear, grad_support = torch.ops.fsnet.gcn_aggregate_backward(
+        dirs, nbr, support, linear_out if ctx.has_linear else None, ctx.channels, grad_out.contiguous(), arg,
+        need_feat, ctx.backend)
+    return None, None, grad_support, grad_linear if need_feat else None, None, None
+
+
+_aggregate_op.register_autograd(_aggregate_backward, setup_context=_aggregate_setup)
 
 
 def gcn_aggregate(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor, linear_out: torch.Tensor | None,
@@ -305,10 +366,7 @@ def gcn_aggregate(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor, 
         raise ValueError(f"support has {support.shape[1]} columns, not a multiple of {channels} channels")
     if linear_out is not None and linear_out.shape[-1] != channels + support.shape[1]:
         raise ValueError(f"linear_out has {linear_out.shape[-1]} channels, expected {channels + support.shape[1]}")
+    _check_backend(backend, dirs)
     dtype = support.dtype if linear_out is None else linear_out.dtype
-    dirs = dirs.to(dtype)
-    support = support.to(dtype)
-    if _use_native(backend, dirs, dtype):
-        return _Aggregate.apply(dirs.contiguous(), nbr.contiguous(), support.contiguous(), linear_out, channels,
-                                "native")
-    return _Aggregate.apply(dirs, nbr, support, linear_out, channels, "torch")
+    out, _ = torch.ops.fsnet.gcn_aggregate(dirs.to(dtype), nbr, support.to(dtype), linear_out, channels, backend)
+    return out

@@ -1,7 +1,7 @@
 // Fused CPU kernels for 3D graph convolution (3DGC): k-nearest neighbours and the
 // neighbour aggregation  out[b,i,c] = centre[b,i,c] + sum_s max_j relu(d_ij . u_sc) * f[b, nbr_ij, s*C + c].
 //
-// Plain C ABI (extern "C", raw pointers), loaded with ctypes by shared/model/native.py, so the build
+// Plain C ABI (extern "C", raw pointers), loaded with ctypes by shared/model/native/__init__.py, so the build
 // needs only a C++ compiler, no torch headers. Every tensor is row-major and contiguous except the
 // support features, which are read with a row stride so that the output of the graph convolution's
 // linear map (centre channels first, then S*C support channels) is used in place.
@@ -17,6 +17,11 @@
 
 namespace {
 
+// No fused multiply-add in the distances: d = (dx*dx + dy*dy) + dz*dz rounded after every operation is what
+// plain tensor ops compute (torch's kernels, an exported ONNX graph), so every implementation finds the same
+// neighbours, ties included. The aggregation below keeps -march=native's FMAs.
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
 template <typename T>
 void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, int64_t K, int exclude_self,
               int64_t* out, int threads) {
@@ -46,6 +51,8 @@ void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, i
     std::memcpy(out + r * K, best_i.data(), K * sizeof(int64_t));
   }
 }
+
+#pragma GCC pop_options
 
 // One neighbour's candidates for every (s, c): v = relu(d . u_sc) * f_sc (f = 1 without features), kept
 // where larger than the running best. Separate instantiations keep the inner loop branch-free.

@@ -10,9 +10,13 @@ CONVENTIONS
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
+
+from fsnet.shared.model.draws import Draws, averaging_draws
 
 
 @dataclass(frozen=True)
@@ -41,3 +45,25 @@ def average_draws(rotation: torch.Tensor, translation_m: torch.Tensor, size_m: t
     return AveragedPose(rotation=mean_rotation(rotation.reshape(b, k, 3, 3)),
                         translation_m=translation_m.reshape(b, k, 3).mean(dim=1),
                         size_m=size_m.reshape(b, k, 3).mean(dim=1))
+
+
+def estimate_averaged(forward: Callable[[torch.Tensor, torch.Tensor, Draws], Any], points: torch.Tensor,
+                      category: torch.Tensor, draws_per_object: int, eval_seed: int, pool_rate: int) -> AveragedPose:
+    """Poses of B objects, each the mean of its poses under ``draws_per_object`` seeded draws (seeds
+    ``eval_seed`` onwards, so K = 1 is the plain eval-mode forward), run as one batch of B * K.
+
+    Args:
+        forward: (points, category, draws) -> anything with ``rotation``, ``translation_m`` and ``size_m``
+            (an eager :class:`~fsnet.shared.model.fsnet.FSNet`, or an exported model's runner).
+        points: (B, N, 3); category: (B,) int64.
+    Returns:
+        (B, 3, 3), (B, 3), (B, 3).
+    """
+    k = draws_per_object
+    B, N, _ = points.shape
+    draws = averaging_draws(B, k, eval_seed, N, pool_rate, points.device)
+    if k == 1:
+        out = forward(points, category, draws)
+        return AveragedPose(out.rotation, out.translation_m, out.size_m)
+    out = forward(points.repeat_interleave(k, dim=0), category.repeat_interleave(k, dim=0), draws)
+    return average_draws(out.rotation, out.translation_m, out.size_m, k)

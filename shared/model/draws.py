@@ -9,6 +9,8 @@ CONVENTIONS
 - ``pool``: one (B, N_l) float32 tensor per pooling, N_0 = N and N_1 = N // pool_rate: a pooling keeps
   the ``N_l // pool_rate`` points of smallest draw.
 - ``select``: (B, N) float32 in [0, 1): the points marked object are taken in order of decreasing draw.
+- Equal draws (float32 draws tie about once in 30 rows of 1028) rank the lower index first, in torch (a
+  stable sort) and in an exported ONNX graph (``TopK``) alike.
 - Training draws every row afresh (:func:`random_draws`). Evaluation gives every object the same rows,
   drawn from a seed (:func:`seeded_draws`): the crop already samples an object's points in random order,
   so fixed positions are a random subset of its points, and its pose depends on nothing else in its batch.

@@ -7,17 +7,22 @@ CONVENTIONS
   (the object box centre), ``size_m`` (B, 3) the tight box extents along object X, Y, Z.
 - The network subtracts the mean of the input points first (numerics only: 3DGC sees unit
   directions and neighbour graphs, so its features do not depend on a shift or uniform scale).
+- A forward pass is two stages: :meth:`FSNet.network`, a function of the points, the categories and the
+  draws (shared/model/draws.py) that returns raw tensors (:class:`NetworkOutput`: what an exported graph
+  computes, shared/export/), and :func:`decode_outputs`, the post-processing (the rotation decoded from
+  its representation, by Procrustes for FVR; residuals to metres), which ONNX has no operator for (SVD).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from fsnet.shared.model.averaging import AveragedPose, average_draws
+from fsnet.shared.model.averaging import AveragedPose, estimate_averaged
 from fsnet.shared.model.config import FSNetConfig
 from fsnet.shared.model.draws import Draws, averaging_draws, random_draws
 from fsnet.shared.model.encoder import GCN3DEncoder, PointNetEncoder
@@ -25,13 +30,16 @@ from fsnet.shared.model.gcn3d import Impl, build_hierarchy
 from fsnet.shared.model.gcn_ops import Backend, default_backend, gather_points
 from fsnet.shared.model.heads import ReconstructionHead, ResidualPointNet, RotationHead, SegmentationHead
 from fsnet.shared.model.losses import LossTerms, fsnet_loss
-from fsnet.shared.model.representations import make_representation
+from fsnet.shared.model.representations import RotationRepresentation, make_representation
 from fsnet.shared.model.selection import select_object_points
 
 
 @dataclass
-class FSNetOutput:
-    """Everything the model predicts for a batch (B objects, N input points, M head points, D raw dims)."""
+class NetworkOutput:
+    """The network's raw outputs for B objects (N input points, M head points, D raw rotation dims).
+
+    Field order is the order of an exported graph's outputs (shared/export/).
+    """
 
     seg_logits: torch.Tensor  # (B, N, 2) background / object
     object_index: torch.Tensor  # (B, M) int64: the input points the heads used
@@ -40,9 +48,15 @@ class FSNetOutput:
     centre_m: torch.Tensor  # (B, 3) camera frame: mean of the segmented points
     reconstruction: torch.Tensor  # (B, M, 3) metres, camera axes, relative to the object centre
     rotation_raw: torch.Tensor  # (B, D) the representation's raw prediction
-    rotation: torch.Tensor  # (B, 3, 3) proper, R_cam_from_obj
     translation_residual: torch.Tensor  # (B, 3) length units: translation minus centre_m
     size_residual: torch.Tensor  # (B, 3) length units: size minus the category mean size
+
+
+@dataclass
+class FSNetOutput(NetworkOutput):
+    """Everything the model predicts for a batch: the raw outputs and the poses decoded from them."""
+
+    rotation: torch.Tensor  # (B, 3, 3) proper, R_cam_from_obj
     translation_m: torch.Tensor  # (B, 3) camera frame
     size_m: torch.Tensor  # (B, 3) metres, >= 1 mm
     green_vector: torch.Tensor | None  # (B, 3) camera frame, FVR / R6D: end minus start (length ~ L_g)
@@ -93,14 +107,22 @@ class FSNet(nn.Module):
         """
         cfg = self.config
         B, N, _ = points.shape
+        if draws is None:
+            draws = (random_draws(B, N, cfg.encoder.pool_rate, points.device) if self.training else
+                     averaging_draws(B, 1, cfg.eval_seed, N, cfg.encoder.pool_rate, points.device))
+        net = self.network(points, category, draws, object_mask)
+        return decode_outputs(self.representation, self.mean_size_m, cfg.loss.length_unit_m, net, category)
+
+    def network(self, points: torch.Tensor, category: torch.Tensor, draws: Draws,
+                object_mask: torch.Tensor | None = None) -> NetworkOutput:
+        """The raw outputs: :meth:`forward` before the post-processing (shapes as there; the draws explicit)."""
+        cfg = self.config
+        B, N, _ = points.shape
         if N // cfg.encoder.pool_rate**2 < 2 or N <= cfg.encoder.neighbours:
             raise ValueError(f"{N} points are too few for this network (k={cfg.encoder.neighbours}, two poolings "
                              f"by {cfg.encoder.pool_rate}); the preset samples {cfg.n_points}")
         if category.shape != (B,):
             raise ValueError(f"category must be (B,) = ({B},), got {tuple(category.shape)}")
-        if draws is None:
-            draws = (random_draws(B, N, cfg.encoder.pool_rate, points.device) if self.training else
-                     averaging_draws(B, 1, cfg.eval_seed, N, cfg.encoder.pool_rate, points.device))
         unit = cfg.loss.length_unit_m
         origin = points.mean(dim=1, keepdim=True)
         x = points - origin
@@ -127,31 +149,40 @@ class FSNet(nn.Module):
             residual = self.residual_head(local, onehot)
         else:
             residual = x.new_zeros(B, 6)
-        t_res, s_res = residual[:, :3], residual[:, 3:]
-        centre = selection.centre + origin[:, 0]
-        rotation = self.representation.decode(rotation_raw, category)
-        vectors = self.representation.vectors(rotation_raw)
-        return FSNetOutput(
+        return NetworkOutput(
             seg_logits=seg_logits, object_index=index, object_count=selection.count, fallback=selection.fallback,
-            centre_m=centre, reconstruction=reconstruction, rotation_raw=rotation_raw, rotation=rotation,
-            translation_residual=t_res, size_residual=s_res, translation_m=centre + t_res * unit,
-            size_m=(self.mean_size_m.to(points.dtype)[category] + s_res * unit).clamp_min(1e-3),
-            green_vector=None if vectors is None else vectors[0], red_vector=None if vectors is None else vectors[1],
-        )
+            centre_m=selection.centre + origin[:, 0], reconstruction=reconstruction, rotation_raw=rotation_raw,
+            translation_residual=residual[:, :3], size_residual=residual[:, 3:])
 
     def estimate(self, points: torch.Tensor, category: torch.Tensor, draws_per_object: int = 1) -> AveragedPose:
         """Eval-mode poses of B objects, each the mean of its poses under ``draws_per_object`` seeded draws
         (seeds ``eval_seed`` onwards, so K = 1 is the plain forward), run as one batch of B * K
         (shared/model/averaging.py). Shapes as :meth:`forward`'s; returns (B, 3, 3), (B, 3), (B, 3)."""
-        k = draws_per_object
-        if k == 1:
-            out = self(points, category)
-            return AveragedPose(out.rotation, out.translation_m, out.size_m)
-        B, N, _ = points.shape
-        draws = averaging_draws(B, k, self.config.eval_seed, N, self.config.encoder.pool_rate, points.device)
-        out = self(points.repeat_interleave(k, dim=0), category.repeat_interleave(k, dim=0), draws=draws)
-        return average_draws(out.rotation, out.translation_m, out.size_m, k)
+        cfg = self.config
+        return estimate_averaged(lambda p, c, d: self(p, c, draws=d), points, category, draws_per_object,
+                                 cfg.eval_seed, cfg.encoder.pool_rate)
 
     def loss(self, out: FSNetOutput, batch: dict[str, torch.Tensor]) -> LossTerms:
         """Named loss terms and their weighted ``total`` (see :func:`fsnet.shared.model.losses.fsnet_loss`)."""
         return fsnet_loss(self.config, self.representation, self.mean_size_m, out, batch)
+
+
+def decode_outputs(representation: RotationRepresentation, mean_size_m: torch.Tensor, length_unit_m: float,
+                   net: NetworkOutput, category: torch.Tensor) -> FSNetOutput:
+    """The post-processing of a forward pass: poses in metres from the raw outputs.
+
+    Args:
+        representation: the model's rotation representation (its ``decode``).
+        mean_size_m: (n_categories, 3) the category mean sizes the size residual is relative to.
+        length_unit_m: ``LossConfig.length_unit_m``, the unit of the residuals.
+        net: the raw outputs of B objects.
+        category: (B,) int64.
+    """
+    rotation = representation.decode(net.rotation_raw, category)
+    vectors = representation.vectors(net.rotation_raw)
+    size_m = mean_size_m.to(net.size_residual.dtype)[category] + net.size_residual * length_unit_m
+    return FSNetOutput(
+        **{f.name: getattr(net, f.name) for f in dataclasses.fields(net)}, rotation=rotation,
+        translation_m=net.centre_m + net.translation_residual * length_unit_m, size_m=size_m.clamp_min(1e-3),
+        green_vector=None if vectors is None else vectors[0], red_vector=None if vectors is None else vectors[1],
+    )

@@ -93,7 +93,7 @@ def build_hierarchy(points: torch.Tensor, neighbours: int, pool_rate: int, backe
         if level == 2:
             break
         keep = n // pool_rate
-        index = pool_draws[level].argsort(dim=1)[:, :keep]
+        index = pool_draws[level].argsort(dim=1, stable=True)[:, :keep]  # equal draws: the lower index first
         kept.append(index)
         current = gather_points(current, index)
         up.append(knn_indices(points, current, 1, exclude_self=False, backend=backend)[..., 0])

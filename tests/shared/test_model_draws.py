@@ -9,6 +9,8 @@ from scipy.spatial.transform import Rotation
 
 from fsnet.shared.model.averaging import average_draws, mean_rotation
 from fsnet.shared.model.draws import averaging_draws, random_draws, seeded_draws
+from fsnet.shared.model.gcn3d import build_hierarchy
+from fsnet.shared.model.selection import select_object_points
 
 
 def test_seeded_draws_are_a_function_of_the_seed_alone():
@@ -66,3 +68,15 @@ def test_average_draws_groups_rows_per_object():
     np.testing.assert_allclose(avg.translation_m.numpy(), [[3, 4, 5], [12, 13, 14]])
     np.testing.assert_allclose(avg.size_m.numpy(), [[4, 5, 6], [13, 14, 15]])
     np.testing.assert_allclose(avg.rotation[1].numpy(), mean_rotation(rotation[3:][None])[0].numpy())
+
+
+def test_equal_draws_rank_the_lower_index_first():
+    # Four values, sixteen points each: the pooling keeps the 16 lowest-indexed points of the smallest draw,
+    # and the heads take the marked points of the largest draw from the lowest index up (ONNX's TopK order).
+    draws = (torch.arange(64) % 4).float()[None]
+    points = torch.randn(1, 64, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    hierarchy = build_hierarchy(points, 10, 4, "torch", (draws, draws[:, :16]))
+    assert torch.equal(hierarchy.kept[0], torch.arange(0, 64, 4)[None])
+    selection = select_object_points(points, torch.ones(1, 64, dtype=torch.bool), torch.zeros(1, 64), 16, 4,
+                                     draws / 4)
+    assert torch.equal(selection.index, torch.arange(3, 64, 4)[None])

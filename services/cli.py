@@ -253,6 +253,19 @@ def bench_model(
     write_json(json_path, figures)
 
 
+@bench_app.command("eval")
+def bench_eval(
+    objects: Annotated[int, typer.Option(min=6, help="synthetic objects, REAL275's six categories in turn")] = 300,
+    repeats: Annotated[int, typer.Option(min=1, help="timed passes (best of)")] = 3,
+    json_path: JsonOpt = None,
+) -> None:
+    """Exact 3D IoU (a box pair, a symmetric object's sweep about Y) and fsnet eval's whole per-object cost."""
+    from fsnet.tools.bench.eval import run_eval_bench
+    from fsnet.tools.bench.report import write_json
+
+    write_json(json_path, run_eval_bench(objects, repeats, progress=typer.echo))
+
+
 @bench_app.command("detect")
 def bench_detect(
     detector: DetectorOpt = "default",

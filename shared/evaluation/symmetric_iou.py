@@ -24,10 +24,11 @@ NOCS code, with 20 steps of 18 degrees over the full turn, can miss it by up to 
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from fsnet.shared.evaluation.box_iou import box_iou_3d
+from fsnet.shared.evaluation.box_iou import checked, iou_kernel
 
 #: Default grid step of the sweep, degrees.
 SWEEP_STEP_DEG = 2.0
@@ -39,6 +40,22 @@ def y_rotation(theta_rad: float) -> np.ndarray:
     """``Ry(theta)``: the (3, 3) rotation by ``theta_rad`` about +Y (right-handed)."""
     c, s = np.cos(theta_rad), np.sin(theta_rad)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+@numba.njit(cache=True, nogil=True)
+def _spun_ious(rotation_pred, translation_pred_m, size_pred_m, rotation_gt, translation_gt_m, size_gt_m, thetas_rad
+               ):  # pragma: no cover - compiled
+    """(K,) exact IoUs of the prediction spun by each of ``thetas_rad`` (K,) with the ground truth."""
+    out = np.empty(thetas_rad.shape[0])
+    spun = np.empty((3, 3))
+    for n in range(thetas_rad.shape[0]):
+        c, s = np.cos(thetas_rad[n]), np.sin(thetas_rad[n])
+        for i in range(3):  # R_pred @ y_rotation(theta)
+            spun[i, 0] = rotation_pred[i, 0] * c - rotation_pred[i, 2] * s
+            spun[i, 1] = rotation_pred[i, 1]
+            spun[i, 2] = rotation_pred[i, 0] * s + rotation_pred[i, 2] * c
+        out[n] = iou_kernel(spun, translation_pred_m, size_pred_m, rotation_gt, translation_gt_m, size_gt_m)
+    return out
 
 
 def symmetric_box_iou_3d(rotation_pred: np.ndarray, translation_pred_m: np.ndarray, size_pred_m: np.ndarray,
@@ -56,17 +73,18 @@ def symmetric_box_iou_3d(rotation_pred: np.ndarray, translation_pred_m: np.ndarr
         ``(iou, theta_deg)``: the best IoU in [0, 1] and the spin of the prediction that reaches it,
         in [0, 180) degrees.
     """
-    R_pred = np.asarray(rotation_pred, np.float64)
-    size_pred = np.asarray(size_pred_m, np.float64)
+    boxes = tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (
+        rotation_pred, translation_pred_m, size_pred_m, rotation_gt, translation_gt_m, size_gt_m))
+    size_pred = boxes[2]
     period = np.pi / 2 if np.isclose(size_pred[0], size_pred[2], rtol=1e-12, atol=0.0) else np.pi
 
     def iou_at(theta: float) -> float:
-        return box_iou_3d(R_pred @ y_rotation(theta), translation_pred_m, size_pred,
-                          rotation_gt, translation_gt_m, size_gt_m)
+        return checked(_spun_ious(*boxes, np.array([theta]))[0])
 
     n = max(int(np.ceil(np.degrees(period) / step_deg)), 4)
     grid = np.arange(n) * (period / n)
-    values = np.array([iou_at(t) for t in grid])
+    values = _spun_ious(*boxes, grid)
+    checked(values.sum())
     best_iou, best_theta = float(values.max()), float(grid[np.argmax(values)])
     h = period / n
     for k in np.argsort(-values, kind="stable")[:REFINE_TOP_K]:

@@ -7,10 +7,10 @@ import pytest
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
-from fsnet.shared.evaluation.box_iou import box_intersection_volume_m3, box_iou_3d
+from fsnet.shared.evaluation.box_iou import BOX_EDGES, box_intersection_volume_m3, box_iou_3d
 from fsnet.shared.evaluation.legacy_iou import camera_aabb_iou, nocs_legacy_iou
-from fsnet.shared.evaluation.symmetric_iou import symmetric_box_iou_3d, y_rotation
-from fsnet.shared.geometry import axis_angle_to_matrix, random_rotations
+from fsnet.shared.evaluation.symmetric_iou import REFINE_TOP_K, SWEEP_STEP_DEG, symmetric_box_iou_3d, y_rotation
+from fsnet.shared.geometry import axis_angle_to_matrix, box_corners_obj, random_rotations
 from tests.common import assert_close
 
 I3 = np.eye(3)
@@ -49,6 +49,50 @@ def reference_volume_m3(a: tuple, b: tuple) -> float:
         return 0.0
     pts = HalfspaceIntersection(hs, res.x[:3]).intersections
     return ConvexHull(pts).volume
+
+
+def _crossings(corners: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Where the 12 edges of a box (corners (8, 3)) cross the faces of ``|x_i| <= half_i``."""
+    p, q = corners[BOX_EDGES[:, 0]], corners[BOX_EDGES[:, 1]]
+    out = []
+    for axis in range(3):
+        for plane in (-half[axis], half[axis]):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = (plane - p[:, axis]) / (q - p)[:, axis]
+            hit = np.isfinite(s) & (s >= 0.0) & (s <= 1.0)
+            x = p[hit] + s[hit, None] * (q - p)[hit]
+            x[:, axis] = plane
+            out.append(x)
+    return np.concatenate(out)
+
+
+def hull_volume_m3(a: tuple, b: tuple) -> float:
+    """The previous implementation (before the clipping kernel), an independent exact volume: the convex
+    hull of the intersection's candidate vertices, i.e. the corners of each box inside the other and
+    the points where an edge of one crosses a face of the other, all in a's frame."""
+    (Ra, ta, sa), (Rb, tb, sb) = a, b
+    half_a, half_b = np.asarray(sa) / 2, np.asarray(sb) / 2
+    rot, centre = Ra.T @ Rb, Ra.T @ (np.asarray(tb) - ta)  # b in a's frame: x_a = rot @ x_b + centre
+    scale = max(half_a.max(), half_b.max())
+    tol = 1e-12 * scale
+    corners_a, corners_b = box_corners_obj(sa), box_corners_obj(sb) @ rot.T + centre
+    corners_a_in_b = (corners_a - centre) @ rot
+    crossings_a_in_b = _crossings(corners_a_in_b, half_b)
+    crossings_b = _crossings(corners_b, half_a)
+    candidates = np.concatenate([
+        corners_b[np.all(np.abs(corners_b) <= half_a + tol, axis=1)],
+        corners_a[np.all(np.abs(corners_a_in_b) <= half_b + tol, axis=1)],
+        crossings_b[np.all(np.abs(crossings_b) <= half_a + tol, axis=1)],
+        crossings_a_in_b[np.all(np.abs(crossings_a_in_b) <= half_b + tol, axis=1)] @ rot.T + centre])
+    centred = candidates - candidates.mean(axis=0) if len(candidates) >= 4 else np.zeros((1, 3))
+    if np.linalg.svd(centred, compute_uv=False)[-1] <= 1e-9 * scale:
+        return 0.0  # flat: touching boxes
+    return ConvexHull(centred).volume
+
+
+def hull_iou(a: tuple, b: tuple) -> float:
+    inter = hull_volume_m3(a, b)
+    return inter / (np.prod(a[2]) + np.prod(b[2]) - inter)
 
 
 def monte_carlo_iou(a: tuple, b: tuple, n: int, rng: np.random.Generator) -> tuple[float, float]:
@@ -149,6 +193,35 @@ def test_exact_volume_matches_halfspace_intersection_on_random_boxes():
     assert_close(ours, ref, atol=1e-15, rtol=1e-9, what="intersection volume")
 
 
+def coplanar_box_pairs(n: int, rng: np.random.Generator) -> list[tuple[tuple, tuple]]:
+    """Pairs whose faces are parallel or coplanar: b is a turned by quarter turns (or not at all, or by
+    1e-9 rad), sizes and offsets on a grid of 2.5 cm, so that faces, edges and corners meet exactly."""
+    quarter = [axis_angle_to_matrix(np.array(v) * np.pi / 2) for v in ([1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 2, 0])]
+    pairs = []
+    for i, Ra in enumerate(random_rotations(n, rng)):
+        turn = [quarter[rng.integers(4)], I3, axis_angle_to_matrix(rng.normal(size=3) * 1e-9)][i % 3]
+        ta = rng.normal(scale=0.3, size=3)
+        sa, sb = rng.choice([0.05, 0.1, 0.2], size=3), rng.choice([0.05, 0.1, 0.2], size=3)
+        pairs.append(((Ra, ta, sa), (Ra @ turn, ta + Ra @ rng.choice(np.arange(-4, 5) * 0.025, size=3), sb)))
+    return pairs
+
+
+def test_exact_iou_matches_the_previous_hull_method():
+    # The clipping kernel replaced the candidate-vertex hull (commit history, docs/evaluation.md "Speed"):
+    # same result to 1e-12 on random boxes and on boxes whose faces meet exactly. Where the hull called a
+    # sliver up to 1e-9 thick flat (0), the clipping keeps its true, tiny volume.
+    rng = np.random.default_rng(13)
+    pairs = random_box_pairs(1000, rng) + coplanar_box_pairs(600, rng)
+    ours = np.array([box_iou_3d(*a, *b) for a, b in pairs])
+    swapped = np.array([box_iou_3d(*b, *a) for a, b in pairs])
+    ref = np.array([hull_iou(a, b) for a, b in pairs])
+    assert np.count_nonzero(ref) > 1000 and np.count_nonzero(ref[1000:] == 0) > 100  # overlaps and touching
+    flat = ref == 0
+    assert_close(ours[~flat], ref[~flat], atol=1e-12, what="IoU against the hull method")
+    assert_close(swapped[~flat], ref[~flat], atol=1e-12, what="IoU of (b, a) against the hull method")
+    assert np.all(ours[flat] <= 1e-9) and np.all(swapped[flat] <= 1e-9)
+
+
 def test_exact_iou_matches_monte_carlo_on_random_boxes():
     # Stated tolerance: 5 standard errors of the estimate (2e5 samples), plus 1e-4 for the error of the error.
     rng = np.random.default_rng(12)
@@ -179,6 +252,26 @@ def test_symmetric_max_beats_the_nocs_20_step_sweep_between_its_steps():
     nocs_like = max(box_iou_3d(R_pred @ y_rotation(2 * np.pi * i / 20), t, size, I3, t, size) for i in range(20))
     assert nocs_like < 0.9
     assert symmetric_box_iou_3d(R_pred, t, size, I3, t, size)[0] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_compiled_sweep_matches_the_previous_sweep_over_the_hull_method():
+    # The previous symmetric_box_iou_3d called the hull IoU once per angle from Python; the same grid and
+    # the same bounded Brent refinement on it give the compiled sweep's IoU to 1e-12.
+    from scipy.optimize import minimize_scalar
+
+    for a, b in random_box_pairs(3, np.random.default_rng(9)):
+        def iou_at(theta: float, a: tuple = a, b: tuple = b) -> float:
+            return hull_iou((a[0] @ y_rotation(theta), a[1], a[2]), b)
+
+        n = int(180 / SWEEP_STEP_DEG)  # over the half turn: these sizes have sx != sz
+        grid = np.arange(n) * (np.pi / n)
+        values = np.array([iou_at(t) for t in grid])
+        best = values.max()
+        for k in np.argsort(-values, kind="stable")[:REFINE_TOP_K]:
+            res = minimize_scalar(lambda t: -iou_at(t), bounds=(grid[k] - np.pi / n, grid[k] + np.pi / n),
+                                  method="bounded", options={"xatol": 1e-7})
+            best = max(best, -res.fun)
+        assert symmetric_box_iou_3d(*a, *b)[0] == pytest.approx(best, abs=1e-12)
 
 
 def test_symmetric_max_is_not_above_one_and_not_below_plain_iou():

@@ -18,8 +18,9 @@ from fsnet.services.render.settings import DatasetSettings, RenderSettings
 from fsnet.services.settings_cli import settings_command
 from fsnet.services.train import cli as train_cli
 from fsnet.services.train.detector_settings import DetectorTrainSettings
-from fsnet.services.train.settings import CategoryMapSettings, TrainSettings
+from fsnet.services.train.settings import TrainSettings
 from fsnet.services.up import UpSettings
+from fsnet.shared.bop.settings import CategoryMapSettings
 from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE
 from fsnet.shared.transport.settings import RouterSettings, ZenohSettings
 

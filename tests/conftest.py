@@ -27,3 +27,14 @@ def clean_fsnet_env(monkeypatch: pytest.MonkeyPatch) -> pytest.MonkeyPatch:
         if name.startswith("FSNET_"):
             monkeypatch.delenv(name)
     return monkeypatch
+
+
+@pytest.fixture
+def session_pair(free_port):
+    """Two real zenoh sessions on loopback: one listening, one connected to it."""
+    from fsnet.shared.transport import ZenohSettings, open_session
+
+    endpoint = f"tcp/127.0.0.1:{free_port}"
+    with open_session(ZenohSettings(zenoh_listen=[endpoint])) as listener, \
+            open_session(ZenohSettings(zenoh_connect=[endpoint])) as connector:
+        yield listener, connector

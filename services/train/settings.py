@@ -7,10 +7,10 @@ from typing import Literal
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 
-from fsnet.shared.bop.reader import ObjectMapping, load_category_map
+from fsnet.shared.bop.settings import CategoryMapSettings
 from fsnet.shared.messages.keys import check_key_chunk
 from fsnet.shared.security import SigningKey
-from fsnet.shared.settings import DatasetFolders, DeviceName, FsnetSettings
+from fsnet.shared.settings import DatasetFolders, DeviceName
 from fsnet.shared.transport.settings import ZenohSettings
 
 
@@ -40,27 +40,6 @@ class AnnounceSettings(ZenohSettings):
     @property
     def signing_key(self) -> SigningKey | None:
         return SigningKey.from_base64(self.model_signing_key.get_secret_value()) if self.model_signing_key else None
-
-
-class CategoryMapSettings(FsnetSettings):
-    """How a command reads a public BOP dataset (both trainers share it; ``fsnet eval`` takes the same flag)."""
-
-    category_map: Path | None = Field(default=None, description=(
-        "JSON obj_id -> category (and symmetry, model axes) for a public BOP dataset without fsnet sidecars "
-        "(docs/data-pipeline.md)"))
-
-    @field_validator("category_map")
-    @classmethod
-    def _readable_map(cls, value: Path | None) -> Path | None:
-        if value is not None:
-            if not value.is_file():
-                raise ValueError(f"{str(value)!r} is not a file")
-            load_category_map(value)  # a bad entry stops the command before anything starts
-        return value
-
-    def object_mappings(self) -> dict[int, ObjectMapping] | None:
-        """The map read from ``category_map``, None without one."""
-        return load_category_map(self.category_map) if self.category_map else None
 
 
 class TrainSettings(AnnounceSettings, CategoryMapSettings):

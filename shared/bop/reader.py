@@ -173,12 +173,22 @@ class BopReader:
             self._scenes = {scene: files}  # frames come scene by scene: keep only the current one
         return files
 
-    def __getitem__(self, index: int) -> Frame:
+    def scene_frames(self) -> dict[int, range]:
+        """Scene id -> the indexes of its frames (consecutive, in image-id order), in scene order."""
+        return {int(scene.name): range(int(self._scene_starts[k]), int(self._scene_starts[k + 1]))
+                for k, scene in enumerate(self._scene_dirs)}
+
+    def locate(self, index: int) -> tuple[Path, int]:
+        """The scene folder and the image id of frame ``index``."""
         if not -len(self) <= index < len(self):
             raise IndexError(f"frame {index} of a {len(self)}-frame BOP split")
         index %= len(self)
         scene_index = int(np.searchsorted(self._scene_starts, index, side="right")) - 1
-        image = _Image(self._scene_dirs[scene_index], int(self._im_ids[index]))
+        return self._scene_dirs[scene_index], int(self._im_ids[index])
+
+    def __getitem__(self, index: int) -> Frame:
+        image = _Image(*self.locate(index))
+        index %= len(self)
         files = self._scene_files(image.scene)
         key = str(image.im_id)
         camera = files[layout.SCENE_CAMERA_JSON][key]

@@ -21,7 +21,7 @@ import zenoh
 from fsnet.shared.messages import encode_frame
 from fsnet.shared.messages.keys import alive_key, frames_key
 from fsnet.shared.render.frames import FrameRenderer
-from fsnet.shared.transport import FRAMES_QOS, declare_publisher
+from fsnet.shared.transport import FRAMES_QOS, declare_publisher, wait_for_subscriber
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +69,7 @@ def stream_frames(renderer: FrameRenderer, session: zenoh.Session, *, fps: float
         next_due = time.monotonic()
         while not stop.is_set() and (frames is None or report.frames < frames):
             if not publisher.matching_status.matching:
-                report.waiting_s += _wait_for_subscriber(publisher, key, stop, log_every_s)
+                report.waiting_s += wait_for_subscriber(publisher, key, stop, log_every_s)
                 next_due = last_log = time.monotonic()
                 logged_frames = report.frames
                 continue
@@ -95,20 +95,6 @@ def stream_frames(renderer: FrameRenderer, session: zenoh.Session, *, fps: float
              "%.1f s without subscriber", renderer.source_id, report.frames, report.frames_per_s,
              report.waiting_s)
     return report
-
-
-def _wait_for_subscriber(publisher: zenoh.Publisher, key: str, stop: threading.Event,
-                         log_every_s: float) -> float:
-    """Block until the publisher matches a subscriber or ``stop`` is set; returns the seconds waited."""
-    start = time.monotonic()
-    last_log = start - log_every_s
-    while not stop.is_set() and not publisher.matching_status.matching:
-        now = time.monotonic()
-        if now - last_log >= log_every_s:
-            log.info("no subscriber on %s yet: waiting (%.0f s so far)", key, now - start)
-            last_log = now
-        stop.wait(0.05)
-    return time.monotonic() - start
 
 
 __all__ = ["StreamReport", "stream_frames"]

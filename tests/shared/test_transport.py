@@ -26,14 +26,6 @@ def wait_until(predicate, timeout_s: float = 10.0) -> bool:
     return predicate()
 
 
-@pytest.fixture
-def session_pair(free_port):
-    endpoint = f"tcp/127.0.0.1:{free_port}"
-    with open_session(ZenohSettings(zenoh_listen=[endpoint])) as listener, \
-            open_session(ZenohSettings(zenoh_connect=[endpoint])) as connector:
-        yield listener, connector
-
-
 def test_frame_crosses_two_sessions_over_loopback(session_pair):
     listener, connector = session_pair
     received: list[Frame] = []

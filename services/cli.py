@@ -15,6 +15,8 @@ from fsnet.services.infer import cli as infer_cli
 from fsnet.services.infer.settings import InferSettings
 from fsnet.services.render import cli as render_cli
 from fsnet.services.render.settings import DatasetSettings, RenderSettings
+from fsnet.services.replay import cli as replay_cli
+from fsnet.services.replay.settings import ReplaySettings
 from fsnet.services.settings_cli import settings_command
 from fsnet.services.train import cli as train_cli
 from fsnet.services.train.detector_settings import DetectorTrainSettings
@@ -57,6 +59,7 @@ settings_command(app, "train-detector", DetectorTrainSettings, train_cli.train_d
 settings_command(app, "dataset", DatasetSettings, render_cli.dataset)
 settings_command(app, "serve", InferSettings, infer_cli.serve)
 settings_command(app, "watch", ZenohSettings, infer_cli.watch)
+settings_command(app, "replay", ReplaySettings, replay_cli.replay)
 settings_command(app, "router", RouterSettings, router, fixed={"zenoh_mode": "router"})
 settings_command(app, "up", UpSettings, up)
 settings_command(convert_app, "nocs", NocsConvertSettings, convert_cli.convert_nocs)

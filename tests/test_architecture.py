@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SERVICES = ("render", "train", "infer")
+SERVICES = ("render", "train", "infer", "replay")
 #: Command-line libraries belong to services/. tqdm is not one of them here: the training loop's and the
 #: evaluation's progress bars are features of the library (shared/train/loop.py, shared/evaluation/evaluate.py).
 CLI_LIBRARIES = ("typer", "rich", "click")

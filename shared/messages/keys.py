@@ -3,7 +3,7 @@
 =============================  ===========================  ==================================
 key expression                 payload                      producer -> consumers
 =============================  ===========================  ==================================
-fsnet/frames/<source_id>       Frame (binary envelope)      render -> train, infer (streaming)
+fsnet/frames/<source_id>       Frame (binary envelope)      render, replay -> train, infer
 fsnet/poses/<camera_id>        PoseEstimate (JSON)          infer -> subscribers, fsnet watch
 fsnet/models/<name>            ModelAnnouncement (JSON)     train -> infer (hot reload)
 fsnet/models/<name>/weights    query -> checkpoint bytes    infer -> train (queryable)

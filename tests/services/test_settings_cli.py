@@ -75,6 +75,7 @@ def samples(tmp_path_factory) -> dict[str, tuple[Any, Any]]:
         "ros_camera_info_topic": ("/cam/depth/camera_info", "/cam/depth/camera_info"),
         "ros_camera_id": ("wrist", "wrist"),
         "ros_detections_topic": ("/perception/poses", "/perception/poses"),
+        "replay.scene": (["1", "3"], [1, 3]),
     }
 
 
@@ -82,6 +83,8 @@ def samples(tmp_path_factory) -> dict[str, tuple[Any, Any]]:
 #: ``convert nocs`` gets a NOCS folder from the ``samples`` fixture).
 BASE_ENV = {"train": {"FSNET_SUBSCRIBE": "fsnet/frames/**"}, "dataset": {"FSNET_OUT": "unused-dataset"},
             "train-detector": {"FSNET_DATA": "."}}
+#: Arguments a command needs besides the flag under test (``fsnet replay``'s folder: the command never runs).
+BASE_ARGS = {"replay": ["unused-folder"]}
 
 
 def _bounds(info: FieldInfo) -> tuple[float, float]:
@@ -126,7 +129,8 @@ def test_the_settings_commands_are_found():
 def _invoke(command: str, args: list[str], env: dict[str, str], monkeypatch) -> Any:
     captured: list[Any] = []
     monkeypatch.setattr(COMMANDS[command], "run", lambda settings, **_: captured.append(settings))
-    result = CliRunner().invoke(app, [*command.split(), *args], env={**BASE_ENV.get(command, {}), **env})
+    result = CliRunner().invoke(app, [*command.split(), *BASE_ARGS.get(command, []), *args],
+                                env={**BASE_ENV.get(command, {}), **env})
     assert result.exit_code == 0, f"fsnet {command} {' '.join(args)} with {env}: {result.output}"
     assert len(captured) == 1
     return captured[0]

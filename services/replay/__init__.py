@@ -1,0 +1,1 @@
+"""replay: a recorded BOP sequence published as a live camera (``fsnet replay``)."""

@@ -20,6 +20,7 @@ period (default 2 degrees), and the best grid points are then refined by bounded
 their neighbouring interval to ``xatol`` (default 1e-7 rad). The result is never below the grid
 maximum, and it recovers the exact optimum (IoU 1 for a spun copy of the ground truth) where the
 NOCS code, with 20 steps of 18 degrees over the full turn, can miss it by up to 9 degrees.
+The grid's IoUs come from one compiled call (numba, the kernel of shared/evaluation/box_iou.py).
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ def symmetric_box_iou_3d(rotation_pred: np.ndarray, translation_pred_m: np.ndarr
     n = max(int(np.ceil(np.degrees(period) / step_deg)), 4)
     grid = np.arange(n) * (period / n)
     values = _spun_ious(*boxes, grid)
-    checked(values.sum())
+    checked(values.sum())  # a NaN anywhere is an overflow
     best_iou, best_theta = float(values.max()), float(grid[np.argmax(values)])
     h = period / n
     for k in np.argsort(-values, kind="stable")[:REFINE_TOP_K]:

@@ -187,7 +187,11 @@ def evaluate(
     = "default",
     out: Annotated[Path, typer.Option(help="report folder")] = Path("out/eval"),
     boxes: Annotated[str, typer.Option(help="gt: ground-truth 2D boxes; jitter: boxes jittered like training; "
-                                       "detector: the 2D detector's (--detector), with its AP")] = "gt",
+                                       "detector: the 2D detector's (--detector), with its AP; detections: those "
+                                       "of --detections")] = "gt",
+    detections: Annotated[Path | None, typer.Option(help="detections made elsewhere, with their masks: a folder of "
+                                                    "NOCS Mask R-CNN result pickles or a BOP detections JSON file "
+                                                    "(docs/evaluation.md); implies --boxes detections")] = None,
     detector: Annotated[str, typer.Option(help="detector folder for --boxes detector; 'default': the shipped one")]
     = "default",
     min_score: Annotated[float, typer.Option(min=0, max=1, help="--boxes detector: lowest score posed, as "
@@ -204,8 +208,14 @@ def evaluate(
                                                       "draws_per_object"].default,
 ) -> None:
     """Evaluate a checkpoint on a BOP dataset: NOCS metrics done right, tables, plots and overlays."""
-    if boxes not in ("gt", "jitter", "detector"):
-        raise fail(f"--boxes {boxes!r}: use gt, jitter or detector")
+    if detections is not None:
+        if boxes not in ("gt", "detections"):
+            raise fail(f"--detections gives the boxes: leave out --boxes {boxes}")
+        boxes = "detections"
+    if boxes not in ("gt", "jitter", "detector", "detections"):
+        raise fail(f"--boxes {boxes!r}: use gt, jitter, detector or detections")
+    if boxes == "detections" and detections is None:
+        raise fail("--boxes detections needs --detections PATH")
     if not data.is_dir():
         raise fail(f"--data {str(data)!r} is not a folder")
     mappings = settings_or_exit(CategoryMapSettings, category_map=category_map).object_mappings()
@@ -219,7 +229,8 @@ def evaluate(
         summary, files = evaluate_checkpoint(model, data, out, boxes=boxes, seed=seed, max_frames=max_frames,
                                              n_overlays=overlays, draws_per_object=draws_per_object,
                                              detector=detector_dir if boxes == "detector" else None,
-                                             min_score=min_score, category_map=mappings, workers=workers)
+                                             min_score=min_score, category_map=mappings, workers=workers,
+                                             detections=detections)
     except (ModelLoadError, ValueError, FileNotFoundError) as e:
         raise fail(str(e)) from None
     typer.echo((out / "metrics.md").read_text())

@@ -45,6 +45,18 @@ class BopFrames:
         reader = int(np.searchsorted(self._starts, index, side="right")) - 1
         return self._readers[reader][int(index - self._starts[reader])]
 
+    @property
+    def splits(self) -> list[str]:
+        """The split folder name of each reader, in frame order (a name may repeat across folders)."""
+        return [r.split for r in self._readers]
+
+    def image_key(self, index: int) -> tuple[str, int, int]:
+        """``(split, scene_id, im_id)`` of frame ``index``."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"frame {index} of {len(self)}")
+        reader = int(np.searchsorted(self._starts, index, side="right")) - 1
+        return (self._readers[reader].split, *self._readers[reader].image_key(int(index - self._starts[reader])))
+
     def __iter__(self) -> Iterator[Frame]:
         for index in range(len(self)):
             yield self[index]

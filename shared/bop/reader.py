@@ -163,6 +163,11 @@ class BopReader:
         for i in range(len(self)):
             yield self[i]
 
+    def image_key(self, index: int) -> tuple[int, int]:
+        """``(scene_id, im_id)`` of frame ``index``, the BOP numbering detection files are keyed by."""
+        scene, im_id = self.locate(index)
+        return int(scene.name), im_id
+
     def _scene_files(self, scene: Path) -> dict[str, Any]:
         files = self._scenes.get(scene)
         if files is None:

@@ -100,20 +100,20 @@ def _category_block(records: list[ObjectErrors]) -> dict:
     }
 
 
-def _mean_of(values: list) -> object:
+def mean_of_leaves(values: list) -> object:
     """Mean over categories of matching leaves of the category blocks: dicts by key, lists elementwise."""
     first = values[0]
     if isinstance(first, dict):
-        return {k: _mean_of([v[k] for v in values]) for k in first}
+        return {k: mean_of_leaves([v[k] for v in values]) for k in first}
     if isinstance(first, list):
-        return [_mean_of([v[i] for v in values]) for i in range(len(first))]
+        return [mean_of_leaves([v[i] for v in values]) for i in range(len(first))]
     present = [v for v in values if v is not None]
     return _fmean(present) if present else None
 
 
 def _mean_block(blocks: list[dict]) -> dict:
     counts = {k: sum(b[k] for b in blocks) for k in ("n_objects", "n_missing", "n_symmetric")}
-    rest = {k: _mean_of([b[k] for b in blocks]) for k in blocks[0] if k not in counts}
+    rest = {k: mean_of_leaves([b[k] for b in blocks]) for k in blocks[0] if k not in counts}
     return {**counts, "n_categories": len(blocks), **rest}
 
 

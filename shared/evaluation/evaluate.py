@@ -58,7 +58,7 @@ def _overlay_name(frame: Frame) -> str:
 def evaluate_frames(pairs: Iterable[tuple[Frame, PoseEstimate]], out_dir: str | Path, *, n_overlays: int = 8,
                     overlay_stride: int = 1, total: int | None = None, progress: bool = True,
                     title: str = "Evaluation", evaluator: PoseEvaluator | None = None,
-                    detection: Callable[[], dict] | None = None) -> tuple[dict, list[Path]]:
+                    extra: Callable[[], dict] | None = None) -> tuple[dict, list[Path]]:
     """Score every (frame, estimate) pair, then write metrics.json, metrics.md, plots and overlays.
 
     Args:
@@ -70,8 +70,8 @@ def evaluate_frames(pairs: Iterable[tuple[Frame, PoseEstimate]], out_dir: str | 
         progress: show a progress bar (on stderr).
         title: heading of metrics.md.
         evaluator: an evaluator to add to (e.g. with another ``sweep_step_deg``); a new one by default.
-        detection: called once every pair is scored, the summary of the 2D detector that found the
-            boxes (shared/evaluation/run.py), written under the summary's ``detection`` key.
+        extra: called once every pair is scored, more summary entries: the summary of the 2D detections
+            (``detection``) and of the NOCS protocol (``nocs_protocol``) that shared/evaluation/run.py keeps.
     Returns:
         ``(summary, paths)``: the summary dict and the files written.
     """
@@ -83,6 +83,6 @@ def evaluate_frames(pairs: Iterable[tuple[Frame, PoseEstimate]], out_dir: str | 
         if len(overlays) < n_overlays and index % max(overlay_stride, 1) == 0 and records:
             overlays.append(overlay_from_frame(_overlay_name(frame), frame, estimate.objects, records))
     summary = ev.summary()
-    if detection is not None:
-        summary["detection"] = detection()
+    if extra is not None:
+        summary.update(extra())
     return summary, write_report(summary, out_dir, overlays, title=title)

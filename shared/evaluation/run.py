@@ -3,15 +3,19 @@
 Estimates go through exactly what ``fsnet serve`` runs (shared/inference: the training crop,
 the micro-batching worker, the model registry), only without HTTP, so the numbers describe the
 service. Boxes are the ground-truth 2D boxes of the visible masks, those boxes jittered the way
-training jitters them (the detector-like setting of the paper), or a 2D detector's: then the
-detector's AP is reported too, and its boxes (those scoring at least ``min_score``) are matched to
+training jitters them (the detector-like setting of the paper), a 2D detector's, or detections read
+from a file (``--detections``: NOCS Mask R-CNN results or BOP detections, with their masks). With a
+detector's or a file's, the detections' AP is reported too, and the posed detections are matched to
 the ground truth as the NOCS protocol matches them (greedy by score, same category, 2D IoU >= 0.5):
 a missed object fails every threshold, a detection that matches nothing is a counted false positive.
-Every random draw is seeded by (seed, frame index), so a run gives the same numbers every time.
+Every run also scores the estimates with the published protocol itself (shared/evaluation/nocs_protocol.py),
+so a number here can be set beside a published table. Every random draw is seeded by (seed, frame
+index), so a run gives the same numbers every time.
 
 Frames are streamed: a DataLoader worker reads frame i + 1 from disk while frame i is estimated, and
 nothing keeps a frame once it is scored (the evaluator holds one record per object, the detector
-record one list of boxes per image), so memory does not grow with the dataset.
+record one list of boxes per image, the protocol a few bits per prediction), so memory does not grow
+with the dataset.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -32,8 +36,10 @@ from fsnet.shared.bop.reader import ObjectMapping
 from fsnet.shared.data.box_jitter import BoxJitterConfig, jitter_bbox
 from fsnet.shared.detection.detector import Detector
 from fsnet.shared.detection.evaluate import image_detections
+from fsnet.shared.detection.external import DetectionFiles
 from fsnet.shared.detection.metrics import ImageDetections, detection_ap, match_detections
 from fsnet.shared.evaluation.evaluate import evaluate_frames
+from fsnet.shared.evaluation.nocs_protocol import GroundTruthObject, NocsProtocol, PredictedObject
 from fsnet.shared.inference import Estimator, InferenceMetrics, MicroBatcher, ModelRegistry, fsnet_factory
 from fsnet.shared.inference.checkpoints import ModelLoadError, load_checkpoint_model, resolve_checkpoint
 from fsnet.shared.inference.crop import training_crop
@@ -41,7 +47,7 @@ from fsnet.shared.inference.inputs import DecodedFrame, ObjectQuery, decode_fram
 from fsnet.shared.messages.frame import Frame
 from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE, PoseEstimate
 
-BoxSource = Literal["gt", "jitter", "detector"]
+BoxSource = Literal["gt", "jitter", "detector", "detections"]
 def resolve_model(checkpoint: str | Path) -> Path:
     """A checkpoint directory, weights file or run folder (the CLI resolves ``default`` to the shipped model)."""
     path = Path(checkpoint)
@@ -59,15 +65,17 @@ def jittered(decoded: DecodedFrame, rng: np.random.Generator, config: BoxJitterC
 
 @dataclass
 class DetectorRecord:
-    """What the detector did over an evaluation: its AP inputs and the boxes the matching left over."""
+    """What the detector (or the detections file) did over an evaluation: its AP inputs and the boxes the
+    matching left over."""
 
+    source: str
     images: list[ImageDetections] = dataclasses.field(default_factory=list)
     false_positives: int = 0
     missed: int = 0
 
     def summary(self, min_score: float) -> dict:
         ap = detection_ap(self.images)
-        return {"min_score": min_score, "mean_ap50": ap.mean_ap50, "mean_ap": ap.mean_ap,
+        return {"source": self.source, "min_score": min_score, "mean_ap50": ap.mean_ap50, "mean_ap": ap.mean_ap,
                 "false_positives": self.false_positives, "missed": self.missed,
                 "per_category": {name: dataclasses.asdict(c) for name, c in ap.per_category.items()}}
 
@@ -97,21 +105,56 @@ def streamed(frames: BopFrames, count: int, workers: int) -> Iterable[Frame]:
                       prefetch_factor=2 if workers else None)
 
 
-def estimate_frames(estimator: Estimator, frames: Iterable[Frame], boxes: BoxSource, seed: int,
-                    detector: Detector | None = None, record: DetectorRecord | None = None,
-                    min_score: float = DEFAULT_MIN_SCORE) -> Iterator[tuple[Frame, PoseEstimate]]:
-    jitter = BoxJitterConfig()
-    for index, frame in enumerate(frames):
+def protocol_image(frame: Frame, estimate: PoseEstimate) -> tuple[list[GroundTruthObject], list[PredictedObject]]:
+    """A frame's visible objects and every pose asked for in it, as the NOCS protocol takes them."""
+    gts = [GroundTruthObject(o.category, o.rotation_matrix(), np.asarray(o.translation_m), np.asarray(o.size_m),
+                             o.symmetric_about_y()) for o in frame.meta.objects if o.bbox_xyxy is not None]
+    preds = [PredictedObject(p.category, p.score, np.asarray(p.rotation), np.asarray(p.translation_m),
+                             np.asarray(p.size_m)) if p.error is None and p.rotation is not None
+             else PredictedObject(p.category, p.score) for p in estimate.objects]
+    return gts, preds
+
+
+@dataclass
+class BoxChoice:
+    """Where an evaluation's 2D boxes come from (``boxes``) and what that source needs."""
+
+    boxes: BoxSource
+    seed: int
+    detector: Detector | None = None
+    detections: DetectionFiles | None = None
+    image_keys: Callable[[int], tuple[int, int]] | None = None  # frame index -> (scene_id, im_id)
+    min_score: float = DEFAULT_MIN_SCORE
+
+    def queries(self, index: int, frame: Frame, record: DetectorRecord | None) -> DecodedFrame:
+        """Frame ``index`` with the objects to pose."""
         decoded = decode_frame_objects(frame)
-        if boxes == "jitter":
-            decoded = jittered(decoded, np.random.default_rng([seed, index]), jitter)
-        if boxes == "detector":
-            found = detector.detect(frame.rgb, frame.depth_m)  # every box the network keeps, for the AP
+        if self.boxes == "jitter":
+            return jittered(decoded, np.random.default_rng([self.seed, index]), BoxJitterConfig())
+        if self.boxes == "detector":
+            found = self.detector.detect(frame.rgb, frame.depth_m)  # every box the network keeps, for the AP
             record.images.append(image_detections(frame, found))
-            objects = [ObjectQuery(d.category, d.score, d.bbox_xyxy) for d in found if d.score >= min_score]
-            decoded = dataclasses.replace(decoded, objects=objects)
-        estimate, _ = estimator.estimate(decoded)
-        yield frame, (matched_to_ground_truth(frame, estimate, record) if boxes == "detector" else estimate)
+            objects = [ObjectQuery(d.category, d.score, d.bbox_xyxy) for d in found if d.score >= self.min_score]
+            return dataclasses.replace(decoded, objects=objects)
+        if self.boxes == "detections":
+            height, width = frame.depth.shape
+            found = self.detections.image(*self.image_keys(index), height, width)
+            record.images.append(image_detections(frame, found))
+            objects = [ObjectQuery(d.category, d.score, d.bbox_xyxy, mask=d.mask) for d in found]
+            return dataclasses.replace(decoded, objects=objects)
+        return decoded
+
+
+def estimate_frames(estimator: Estimator, frames: Iterable[Frame], choice: BoxChoice,
+                    record: DetectorRecord | None = None,
+                    protocol: NocsProtocol | None = None) -> Iterator[tuple[Frame, PoseEstimate]]:
+    """Each frame with its estimate, matched to the ground truth when the boxes are detections; every
+    estimate as it came also goes to ``protocol``."""
+    for index, frame in enumerate(frames):
+        estimate, _ = estimator.estimate(choice.queries(index, frame, record))
+        if protocol is not None:
+            protocol.add_image(*protocol_image(frame, estimate))
+        yield frame, (matched_to_ground_truth(frame, estimate, record) if record is not None else estimate)
 
 
 def evaluate_checkpoint(checkpoint: str | Path, data: Path, out_dir: Path, boxes: BoxSource = "gt", seed: int = 0,
@@ -119,18 +162,31 @@ def evaluate_checkpoint(checkpoint: str | Path, data: Path, out_dir: Path, boxes
                         draws_per_object: int = 1, detector: str | Path | None = None,
                         min_score: float = DEFAULT_MIN_SCORE,
                         category_map: Mapping[int, ObjectMapping] | None = None,
-                        workers: int = 1) -> tuple[dict, list[Path]]:
+                        workers: int = 1, detections: Path | None = None) -> tuple[dict, list[Path]]:
     """Evaluate a checkpoint on every frame of a BOP dataset, poses averaged over ``draws_per_object`` draws as
     ``fsnet serve`` averages them; writes the report into ``out_dir``. ``boxes="detector"`` takes the
-    2D boxes from the detector folder ``detector``; ``category_map`` reads a public BOP dataset
-    (shared/bop/reader.py); ``workers`` processes read the frames ahead."""
+    2D boxes from the detector folder ``detector`` (those scoring ``min_score`` or more),
+    ``boxes="detections"`` every detection of the file or folder ``detections``
+    (shared/detection/external.py); ``category_map`` reads a public BOP dataset (shared/bop/reader.py), and
+    the obj_ids of a BOP detections file; ``workers`` processes read the frames ahead."""
     if boxes == "detector" and detector is None:
         raise ValueError("--boxes detector needs a detector (--detector)")
+    if (boxes == "detections") != (detections is not None):
+        raise ValueError("--detections FILE and --boxes detections go together")
     path = resolve_model(checkpoint)  # the cheap checks first: a wrong --checkpoint is named before the data is read
     frames = BopFrames([data], category_map)
+    if boxes == "detections" and len(set(frames.splits)) != 1:
+        raise ValueError(f"--detections are keyed by scene and image: --data must be one split, and {data} holds "
+                         f"{sorted(set(frames.splits))}")
     count = len(frames) if max_frames is None else min(max_frames, len(frames))
-    found_by = Detector.load(detector) if boxes == "detector" else None
-    record = DetectorRecord() if found_by is not None else None
+    choice = BoxChoice(boxes, seed, min_score=min_score,
+                       detector=Detector.load(detector) if boxes == "detector" else None,
+                       detections=DetectionFiles(detections, category_map) if detections is not None else None,
+                       image_keys=lambda index: frames.image_key(index)[1:])
+    record = None
+    if boxes in ("detector", "detections"):
+        record = DetectorRecord("detector" if boxes == "detector" else f"detections from {detections}")
+    protocol = NocsProtocol()
     model = load_checkpoint_model(path, functools.partial(fsnet_factory, draws_per_object=draws_per_object))
     metrics = InferenceMetrics()
     registry = ModelRegistry(metrics)
@@ -142,17 +198,28 @@ def evaluate_checkpoint(checkpoint: str | Path, data: Path, out_dir: Path, boxes
         estimator = Estimator(registry, batcher, training_crop, metrics, deadline_s=600.0, seed=seed)
         title = f"{model.info.version} on {data} ({boxes} boxes)"
         stride = max(1, count // max(1, n_overlays))
-        pairs = estimate_frames(estimator, streamed(frames, count, workers), boxes, seed, found_by, record, min_score)
+        pairs = estimate_frames(estimator, streamed(frames, count, workers), choice, record, protocol)
+
+        def extra() -> dict:
+            out = {"nocs_protocol": protocol.summary()}
+            if record is not None:
+                out["detection"] = record.summary(min_score if boxes == "detector" else 0.0)
+            if choice.detections is not None:
+                counts = choice.detections.counts
+                out["detection"].update(images_without_entry=counts.images_without_entry,
+                                        unmapped_detections={str(k): v for k, v in sorted(counts.unmapped.items())})
+            return out
+
         summary, files = evaluate_frames(pairs, out_dir, n_overlays=n_overlays, overlay_stride=stride,
-                                         total=count, progress=progress, title=title,
-                                         detection=(lambda: record.summary(min_score)) if record else None)
+                                         total=count, progress=progress, title=title, extra=extra)
     finally:
         batcher.close()
         registry.close()
     provenance = {"checkpoint": str(path), "model_version": model.info.version, "sha256": model.info.sha256,
                   "data": str(data), "frames": count, "boxes": boxes, "seed": seed,
                   "draws_per_object": draws_per_object,
-                  **({"detector": str(detector), "min_score": min_score} if found_by is not None else {})}
+                  **({"detector": str(detector), "min_score": min_score} if boxes == "detector" else {}),
+                  **({"detections": str(detections)} if detections is not None else {})}
     run_json = Path(out_dir) / "run.json"
     run_json.write_text(json.dumps(provenance, indent=2) + "\n")
     return summary, [*files, run_json]

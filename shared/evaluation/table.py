@@ -68,13 +68,45 @@ def markdown_report(summary: dict, title: str = "Evaluation") -> str:
     ]
     if summary.get("detection") is not None:
         lines += _detection_table(summary["detection"])
+    if summary.get("nocs_protocol") is not None and summary["nocs_protocol"]["mean"] is not None:
+        lines += _protocol_tables(summary["nocs_protocol"])
     return "\n".join(lines)
+
+
+#: The NOCS protocol's pose-AP variants as the tables name them (shared/evaluation/nocs_protocol.py).
+PROTOCOL_VARIANTS: tuple[tuple[str, str], ...] = (
+    ("comparable_legacy", "comparable, legacy IoU (published tables)"),
+    ("comparable_exact", "comparable, exact IoU"),
+    ("strict", "strict, exact IoU"),
+)
+
+
+def _protocol_tables(protocol: dict) -> list[str]:
+    """The published protocol's mAP: the mean of each variant, then each category in the published variant."""
+    header = "| {} | " + " | ".join(label for _, label in ACCURACY_COLUMNS) + " |"
+    rule = "|---|" + "|".join("---" for _ in ACCURACY_COLUMNS) + "|"
+
+    def cells(ap: dict) -> str:
+        return " | ".join(_pct(ap[key]) for key, _ in ACCURACY_COLUMNS)
+
+    mean = protocol["mean"]
+    lines = ["## NOCS protocol: mAP (%)", "",
+             f"The published evaluation (compute_mAP) over {protocol['n_images']} images and {mean['n_predictions']} "
+             "score-ranked predictions, false positives included. comparable: pose AP only over the predictions "
+             f"and objects matched at 3D IoU {protocol['pose_iou_threshold']:g} (use_matches_for_pose, what "
+             "published tables use); strict: over every prediction and every object. docs/evaluation.md.", "",
+             header.format("mean over categories"), rule]
+    lines += [f"| {label} | {cells(mean['ap'][key])} |" for key, label in PROTOCOL_VARIANTS]
+    lines += ["", header.format("category (comparable, legacy IoU)"), rule]
+    lines += [f"| {name} | {cells(protocol['per_category'][name]['ap']['comparable_legacy'])} |"
+              for name in protocol["categories"]]
+    return [*lines, ""]
 
 
 def _detection_table(detection: dict) -> list[str]:
     """The 2D detector's COCO AP per category, and what the NOCS matching left over."""
-    lines = ["## 2D detector", "",
-             f"COCO box AP (%) over every detection the network keeps; poses above use those scoring at least "
+    lines = [f"## 2D {detection.get('source', 'detector')}", "",
+             f"COCO box AP (%) over every detection; poses above use those scoring at least "
              f"{detection['min_score']:g}, matched greedily by score (same category, 2D IoU >= 0.5): "
              f"{detection['missed']} objects missed, {detection['false_positives']} false positives.", "",
              "| category | objects | detections | AP50 | AP |", "|---|---|---|---|---|"]

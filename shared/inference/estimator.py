@@ -139,7 +139,9 @@ class Estimator:
                 problem = f"model {info.version} was not trained on category {obj.category!r}"
             if problem is None:
                 try:
-                    result = self._crop(frame.depth_m, K, obj.bbox_xyxy, obj.category, info,
+                    # A mask leaves the crop only the object's own pixels: the others read as no measurement.
+                    depth_m = frame.depth_m if obj.mask is None else np.where(obj.mask, frame.depth_m, 0.0)
+                    result = self._crop(depth_m.astype(np.float32, copy=False), K, obj.bbox_xyxy, obj.category, info,
                                         object_rng(self._seed, obj.bbox_xyxy, obj.category))
                 except ValueError as e:  # the crop refusing its input is this object's problem, not the frame's
                     result = f"cannot crop this box: {e}"

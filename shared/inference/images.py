@@ -1,4 +1,4 @@
-"""Decoding request images: base64 text, 16-bit depth PNGs and 8-bit colour PNG/JPEG.
+"""Decoding request images: base64 text, 16-bit depth PNGs, 8-bit colour PNG/JPEG and instance masks.
 
 Every failure becomes a :class:`BadInput` (400: the bytes are not what they claim to be) or an
 :class:`InvalidInput` (422: a valid image of the wrong kind or size). The image size is checked
@@ -19,9 +19,12 @@ import numpy as np
 from PIL import Image
 
 from fsnet.shared.inference.errors import BadInput, InvalidInput, PayloadTooLarge
+from fsnet.shared.messages.images import rle_to_mask
+from fsnet.shared.messages.pose import DetectionMask
 
 _DEPTH_MODES = frozenset({"I;16", "I;16B", "I;16L", "I"})  # Pillow's names for 16-bit greyscale PNGs
 _RGB_MODES = frozenset({"RGB", "RGBA", "L", "LA", "P"})
+_MASK_MODES = frozenset({"1", "L", "P"})
 
 
 class ImageTooLarge(PayloadTooLarge):
@@ -99,3 +102,21 @@ def _png_bit_depth(data: bytes) -> int:
     if data[12:16] != b"IHDR":
         raise InvalidInput("rgb is not a standard PNG: its first chunk is not IHDR")
     return data[24]
+
+
+def decode_mask(mask: DetectionMask, width: int, height: int, what: str) -> np.ndarray:
+    """(H, W) bool instance mask of the image size from COCO RLE or a single-channel PNG; ``what`` names it."""
+    if mask.rle is not None:
+        if mask.rle.size != [height, width]:
+            raise InvalidInput(f"{what}.rle is {mask.rle.size[1]}x{mask.rle.size[0]} but the intrinsics say "
+                               f"{width}x{height}")
+        try:
+            return rle_to_mask(mask.rle.size, mask.rle.counts)
+        except ValueError as e:
+            raise InvalidInput(f"{what}.rle is not a valid COCO RLE ({e})") from None
+    data = b64decode(mask.png_base64, f"{what}.png_base64")
+    image = _open(data, f"{what}.png_base64", width, height)
+    if image.format != "PNG" or image.mode not in _MASK_MODES:
+        raise InvalidInput(f"{what}.png_base64 must be a single-channel 1- or 8-bit PNG, got a {image.format} image "
+                           f"in mode {image.mode}")
+    return _pixels(image, f"{what}.png_base64") != 0

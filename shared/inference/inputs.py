@@ -20,7 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from fsnet.shared.inference.errors import BadInput, InvalidInput
-from fsnet.shared.inference.images import b64decode, check_pixel_budget, decode_color_image, decode_depth_png
+from fsnet.shared.inference.images import (
+    b64decode,
+    check_pixel_budget,
+    decode_color_image,
+    decode_depth_png,
+    decode_mask,
+)
 from fsnet.shared.messages import (
     Detection,
     EstimateMeta,
@@ -45,6 +51,7 @@ class ObjectQuery:
     bbox_xyxy: tuple[float, float, float, float]
     instance_id: int | None = None
     error: str | None = None
+    mask: np.ndarray | None = None  # (H, W) bool instance mask: the crop takes only its pixels
 
 
 @dataclass(frozen=True)
@@ -91,12 +98,13 @@ def parse_estimate_meta(body: bytes | str, max_objects: int | None = None) -> Es
         return decode_estimate_meta(body, max_objects)
 
 
-def _objects(detections: list[Detection]) -> list[ObjectQuery]:
+def _objects(detections: list[Detection], width: int, height: int) -> list[ObjectQuery]:
     objects = []
-    for d in detections:
+    for i, d in enumerate(detections):
         box = tuple(d.bbox_xyxy)
         error = None if all(math.isfinite(v) for v in box) else "bbox_xyxy has non-finite coordinates"
-        objects.append(ObjectQuery(d.category, d.score, box, error=error))
+        mask = decode_mask(d.mask, width, height, f"detections[{i}].mask") if d.mask is not None else None
+        objects.append(ObjectQuery(d.category, d.score, box, error=error, mask=mask))
     return objects
 
 
@@ -112,7 +120,8 @@ def _decode(fields: EstimateRequest | EstimateMeta, depth_png: bytes, scale_m: f
     given = fields.detections is not None
     detect = None if given else DetectorQuery(fields.min_score, fields.max_objects)
     return DecodedFrame(fields.camera_id, fields.frame_id, fields.stamp_ns, None, intr, depth_m,
-                        _objects(fields.detections) if given else [], 1e3 * (time.perf_counter() - started),
+                        _objects(fields.detections, intr.width, intr.height) if given else [],
+                        1e3 * (time.perf_counter() - started),
                         rgb=pixels, detect=detect)
 
 

@@ -11,8 +11,10 @@ from fsnet.shared.messages.pose import (
     ColorImage,
     DepthImage,
     Detection,
+    DetectionMask,
     EstimateMeta,
     EstimateRequest,
+    MaskRle,
     ObjectPose,
     PoseEstimate,
     TimingMs,
@@ -26,8 +28,9 @@ from fsnet.shared.messages.pose import (
 )
 
 __all__ = [
-    "REAL275_INTRINSICS", "SCHEMA_VERSION", "ColorImage", "DepthImage", "Detection", "EstimateMeta",
-    "EstimateRequest", "Frame", "FrameMeta", "Intrinsics", "MessageDecodeError", "ModelAnnouncement",
+    "REAL275_INTRINSICS", "SCHEMA_VERSION", "ColorImage", "DepthImage", "Detection", "DetectionMask",
+    "EstimateMeta", "EstimateRequest", "Frame", "FrameMeta", "Intrinsics", "MaskRle", "MessageDecodeError",
+    "ModelAnnouncement",
     "ObjectAnnotation", "ObjectPose", "PoseEstimate", "TimingMs", "decode_estimate_meta", "decode_estimate_request",
     "decode_frame", "decode_model_announcement", "decode_pose_estimate", "encode_estimate_request", "encode_frame",
     "encode_model_announcement", "encode_pose_estimate", "failed_object_pose", "make_frame", "object_pose",

@@ -15,7 +15,7 @@ from __future__ import annotations
 from typing import Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from fsnet.shared.categories import Category
 from fsnet.shared.geometry.boxes import box_corners_cam
@@ -54,12 +54,37 @@ class ColorImage(Message):
     png_base64: str = Field(min_length=1, max_length=PNG_BASE64_MAX, description="base64 of an 8-bit PNG or JPEG")
 
 
+class MaskRle(Message):
+    """COCO's compressed run-length encoding of an (H, W) mask (what pycocotools' ``mask.encode`` writes:
+    runs over the pixels in column-major order, alternately outside and inside, as one string)."""
+
+    size: list[int] = Field(min_length=2, max_length=2, description="[height, width] in pixels")
+    counts: str = Field(min_length=1, max_length=PNG_BASE64_MAX, description="the compressed RLE string")
+
+
+class DetectionMask(Message):
+    """An instance mask, the pixels that show the object: exactly one of ``rle`` and ``png_base64``."""
+
+    rle: MaskRle | None = None
+    png_base64: str | None = Field(default=None, min_length=1, max_length=PNG_BASE64_MAX, description=(
+        "base64 of a single-channel 1- or 8-bit PNG of the image size; nonzero pixels show the object"))
+
+    @model_validator(mode="after")
+    def _one_encoding(self) -> DetectionMask:
+        if (self.rle is None) == (self.png_base64 is None):
+            raise ValueError("a mask gives exactly one of rle and png_base64")
+        return self
+
+
 class Detection(Message):
-    """A 2D detection: which category is where in the image."""
+    """A 2D detection: which category is where in the image, and optionally which of its pixels."""
 
     category: Category
     bbox_xyxy: BBoxXYXY
     score: float = Field(default=1.0, ge=0, le=1)
+    mask: DetectionMask | None = Field(default=None, description=(
+        "the object's instance mask: its points are taken only from the masked pixels inside the box (the crop "
+        "of mask-based pipelines such as GPV-Pose and HS-Pose); without it, from every pixel of the box"))
 
 
 class EstimateRequest(Message):

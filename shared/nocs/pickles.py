@@ -3,8 +3,8 @@
 A pickle is a program: ``pickle.load`` imports and calls any global it names (``os.system`` included).
 :class:`RestrictedUnpickler` admits only the globals NumPy arrays, dtypes and scalars are rebuilt from;
 dicts, lists, tuples, strings, numbers, booleans and None need no global, sets and frozensets are
-admitted by name, and bytes as the latin-1 text protocols 0 to 2 carry them in. Anything else stops the
-load with :class:`UnsafePickleError` naming the global.
+admitted by name, and bytes as the latin-1 text protocols 0 to 2 carry them in (an empty one as ``bytes()``).
+Anything else stops the load with :class:`UnsafePickleError` naming the global.
 
 A gts pickle (NOCS detect_eval.py, read by object-deformnet preprocess/pose_data.py) is a dict per image
 with ``gt_RTs`` (N, 4, 4), the poses with their scale (canonical.py), in the order of the image's instances
@@ -40,6 +40,14 @@ def _latin1_bytes(text: str, encoding: str = "utf-8") -> bytes:
     return text.encode("latin1")
 
 
+def _empty_bytes(*args: Any) -> bytes:
+    """What protocol 2 rebuilds an empty ``bytes`` (an empty array's data) with: ``bytes()``, and nothing else
+    (``bytes(n)`` would allocate whatever size the pickle names)."""
+    if args:
+        raise pickle.UnpicklingError("global bytes with arguments is not allowed (only bytes() of an empty array)")
+    return b""
+
+
 def _numpy_globals() -> dict[tuple[str, str], Any]:
     # NumPy 2 moved numpy.core to numpy._core; pickles of either name the module they were written with.
     core = np._core if hasattr(np, "_core") else np.core
@@ -52,6 +60,7 @@ def _numpy_globals() -> dict[tuple[str, str], Any]:
     for module in ("builtins", "__builtin__"):  # Python 3 and Python 2 pickles
         allowed[(module, "set")] = builtins.set
         allowed[(module, "frozenset")] = builtins.frozenset
+        allowed[(module, "bytes")] = _empty_bytes
     return allowed
 
 

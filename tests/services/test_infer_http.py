@@ -21,6 +21,7 @@ from fsnet.shared.inference.crop import training_crop
 from fsnet.shared.inference.estimator import object_rng
 from fsnet.shared.inference.images import decode_depth_png
 from fsnet.shared.messages import REAL275_INTRINSICS, PoseEstimate
+from fsnet.shared.messages.images import encode_depth_png, mask_png, mask_rle
 from fsnet.shared.train.checkpoint import CHECKPOINTS_DIR, LATEST, MODEL_WEIGHTS
 from tests.services.test_infer_support import (
     infer_settings,
@@ -102,6 +103,42 @@ def test_a_bad_box_never_fails_the_frame(client):
     assert all(r.json()["objects"][i]["rotation"] is None for i in (2, 3))
 
 
+def left_half_mask(bbox_xyxy: list[float]) -> np.ndarray:
+    """A 640 x 480 mask of the left half of a box: a crop restricted to it sees other points than the box's."""
+    x1, y1, x2, y2 = (int(round(v)) for v in bbox_xyxy)
+    mask = np.zeros((480, 640), dtype=bool)
+    mask[y1:y2, x1:(x1 + x2) // 2] = True
+    return mask
+
+
+def test_a_mask_restricts_the_crop_to_its_pixels_in_either_encoding(server, client):
+    body = request_dict(2, seed=3)
+    mask = left_half_mask(body["detections"][0]["bbox_xyxy"])
+    unmasked = client.post("/estimate", json=body).json()["objects"]
+    depth = decode_depth_png(base64.b64decode(body["depth"]["png_base64"]), 0.001, 640, 480)
+    masked_png = base64.b64encode(encode_depth_png(np.where(mask, depth, 0.0))).decode()
+    masked_request = body | {"detections": body["detections"][:1], "depth": body["depth"] | {"png_base64": masked_png}}
+    want = expected_poses(masked_request, server.service.checkpoint_path())[0]
+    answers = []
+    for encoded in (mask_rle(mask), mask_png(mask)):
+        body["detections"][0]["mask"] = encoded.model_dump(exclude_none=True)
+        r = client.post("/estimate", json=body)
+        assert r.status_code == 200, r.text
+        answers.append(r.json()["objects"])
+        data, files = multipart_parts(body)
+        assert client.post("/estimate", data=data, files=files).json()["objects"] == answers[-1]
+    assert answers[0] == answers[1]
+    assert answers[0][1] == unmasked[1], "the other detection has no mask"
+    np.testing.assert_allclose(answers[0][0]["translation_m"], want["translation_m"], atol=1e-6)
+    assert not np.allclose(answers[0][0]["translation_m"], unmasked[0]["translation_m"], atol=1e-4)
+
+
+def _masked(mask: dict) -> bytes:
+    body = request_dict(1)
+    body["detections"][0]["mask"] = mask
+    return json.dumps(body).encode()
+
+
 def png(array: np.ndarray) -> str:
     buf = io.BytesIO()
     Image.fromarray(array).save(buf, format="PNG")
@@ -133,6 +170,11 @@ ERROR_CASES = {
     "schema version": (_request(schema_version=9), 422, "schema_version"),
     "bad camera id": (_request(camera_id="a b"), 422, "camera_id"),
     "too large": (b" " * (2 * 1024 * 1024), 413, "limit"),
+    "mask size": (_masked(mask_rle(np.ones((48, 64), bool)).model_dump(exclude_none=True)), 422,
+                  "detections[0].mask.rle is 64x48 but the intrinsics say 640x480"),
+    "mask runs": (_masked({"rle": {"size": [480, 640], "counts": "PPYo1"}}), 422, "not a valid COCO RLE"),
+    "mask png": (_masked({"png_base64": png(np.zeros((480, 640), np.uint16))}), 422, "single-channel 1- or 8-bit"),
+    "two masks": (_masked({"rle": {"size": [480, 640], "counts": "0"}, "png_base64": "AA=="}), 422, "exactly one"),
 }
 
 

@@ -308,7 +308,7 @@ def test_detector_poses_are_matched_to_ground_truth_greedily_by_score():
              failed_object_pose("can", 0.7, [100.0, 45.0, 140.0, 95.0], "x")]  # IoU < 0.5 with the can
     estimate = PoseEstimate(model_version="v", camera_id="c", frame_id="f", stamp_ns=0, objects=poses,
                             timing_ms=TimingMs(decode=0, model=0, total=0))
-    record = DetectorRecord()
+    record = DetectorRecord("detector")
     matched = matched_to_ground_truth(frame, estimate, record)
     assert [(o.score, o.instance_id) for o in matched.objects] == [(0.9, 1)]
     assert (record.false_positives, record.missed) == (3, 2)

@@ -35,7 +35,7 @@ $(STAMP_RUN): pyproject.toml setup.py Makefile | $(PY)
 	touch $@
 
 $(STAMP_DEV): pyproject.toml setup.py $(STAMP_RUN)
-	$(PIP) install --quiet -e '.[dev]'
+	$(PIP) install --quiet -e '.[dev,export]'
 	touch $@
 
 # Mesa EGL for headless rendering (pyrender through EGL on the CPU), installed only when missing.

@@ -11,6 +11,8 @@ import typer
 from fsnet.services.convert import cli as convert_cli
 from fsnet.services.convert.settings import NocsConvertSettings
 from fsnet.services.errors import fail, settings_or_exit
+from fsnet.services.export import cli as export_cli
+from fsnet.services.export.settings import ExportSettings
 from fsnet.services.infer import cli as infer_cli
 from fsnet.services.infer.settings import InferSettings
 from fsnet.services.render import cli as render_cli
@@ -62,6 +64,7 @@ settings_command(app, "watch", ZenohSettings, infer_cli.watch)
 settings_command(app, "replay", ReplaySettings, replay_cli.replay)
 settings_command(app, "router", RouterSettings, router, fixed={"zenoh_mode": "router"})
 settings_command(app, "up", UpSettings, up)
+settings_command(app, "export", ExportSettings, export_cli.export)
 settings_command(convert_app, "nocs", NocsConvertSettings, convert_cli.convert_nocs)
 bench_app.command("render")(render_cli.bench_render)
 bench_app.command("serve")(infer_cli.bench_serve)

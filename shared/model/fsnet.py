@@ -71,8 +71,7 @@ class FSNet(nn.Module):
         self.config = config
         self.impl: Impl = impl
         n_cat = len(config.categories)
-        sym = torch.tensor([c in config.symmetric_categories for c in config.categories])
-        self.representation = make_representation(config.rotation, sym)
+        self.representation = config_representation(config)
         self.register_buffer("mean_size_m", torch.tensor(config.mean_size_m, dtype=torch.float32), persistent=False)
         enc = config.encoder
         self.encoder = (PointNetEncoder(enc, config.loss.length_unit_m) if enc.kind == "pointnet"
@@ -124,7 +123,10 @@ class FSNet(nn.Module):
         if category.shape != (B,):
             raise ValueError(f"category must be (B,) = ({B},), got {tuple(category.shape)}")
         unit = cfg.loss.length_unit_m
-        origin = points.mean(dim=1, keepdim=True)
+        # The mean in float64, rounded once: the same bits in any backend (a float32 mean is summed in another
+        # order by each), so the centred points, whose distance ties pick the neighbours, are the same bits in
+        # an exported graph as here.
+        origin = points.double().mean(dim=1, keepdim=True).to(points.dtype)
         x = points - origin
         onehot = F.one_hot(category, len(cfg.categories)).to(points.dtype)
         backend = self.kernel_backend(points.device)
@@ -186,3 +188,9 @@ def decode_outputs(representation: RotationRepresentation, mean_size_m: torch.Te
         translation_m=net.centre_m + net.translation_residual * length_unit_m, size_m=size_m.clamp_min(1e-3),
         green_vector=None if vectors is None else vectors[0], red_vector=None if vectors is None else vectors[1],
     )
+
+
+def config_representation(config: FSNetConfig) -> RotationRepresentation:
+    """The rotation representation of the network ``config`` describes (its categories' symmetry flags)."""
+    symmetric = torch.tensor([c in config.symmetric_categories for c in config.categories])
+    return make_representation(config.rotation, symmetric)

@@ -33,6 +33,7 @@ from fsnet.shared.model.gcn_ops import (
     knn_indices,
     neighbour_directions,
 )
+from fsnet.shared.model.ranking import stable_argsort
 
 Impl = Literal["fast", "reference"]
 
@@ -93,7 +94,7 @@ def build_hierarchy(points: torch.Tensor, neighbours: int, pool_rate: int, backe
         if level == 2:
             break
         keep = n // pool_rate
-        index = pool_draws[level].argsort(dim=1, stable=True)[:, :keep]  # equal draws: the lower index first
+        index = stable_argsort(pool_draws[level])[:, :keep]
         kept.append(index)
         current = gather_points(current, index)
         up.append(knn_indices(points, current, 1, exclude_self=False, backend=backend)[..., 0])

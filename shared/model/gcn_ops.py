@@ -200,7 +200,10 @@ def gcn_aggregate_reference(dirs: torch.Tensor, nbr: torch.Tensor, support: torc
 # Aggregation: fast implementations (custom ops with a custom backward, two kernels each)
 # ---------------------------------------------------------------------------------------------------------
 
-def _torch_forward(dirs, nbr, support, linear_out, channels):
+def torch_aggregate_forward(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor,
+                            linear_out: torch.Tensor | None, channels: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The torch kernel's forward: (out (B, N, C), arg-max (B, N, S * C) uint8), written out of place (it is also
+    what an ONNX export computes in the custom op's place, shared/export/onnx.py)."""
     B, N, K, _ = dirs.shape
     SC = support.shape[1]
     S = SC // channels
@@ -216,7 +219,7 @@ def _torch_forward(dirs, nbr, support, linear_out, channels):
         else:
             better = v > best
             best = torch.where(better, v, best)
-            arg.masked_fill_(better, j)
+            arg = arg.masked_fill(better, j)
     out = best.view(B, N, S, channels).sum(dim=2)
     if linear_out is not None:
         out = out + linear_out[..., :channels]
@@ -300,7 +303,7 @@ def _native_backward(dirs, nbr, support, linear_out, channels, grad_out, arg, ne
 def _aggregate_op(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor, linear_out: torch.Tensor | None,
                   channels: int, backend: str) -> tuple[torch.Tensor, torch.Tensor]:
     """(out (B, N, C), arg-max neighbour (B, N, S * C) uint8): the aggregation and what its backward needs."""
-    run = _native_forward if _runs_native(backend, dirs) else _torch_forward
+    run = _native_forward if _runs_native(backend, dirs) else torch_aggregate_forward
     return run(dirs, nbr, support, linear_out, channels)
 
 

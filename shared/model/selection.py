@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import torch
 
+from fsnet.shared.model.ranking import stable_argsort
+
 
 @dataclass
 class ObjectSelection:
@@ -45,7 +47,7 @@ def select_object_points(points: torch.Tensor, object_mask: torch.Tensor, object
     # fallback. Scores are squashed into (-1, 0) so they never outrank a marked point.
     score = -torch.sigmoid(-object_score.detach().to(points.dtype))
     key = torch.where(mask, 1.0 + draws.to(points.dtype), score)
-    order = key.argsort(dim=1, descending=True, stable=True)  # equal keys: the lower index first, as ONNX's TopK
+    order = stable_argsort(key, descending=True)
     size = torch.where(fallback, torch.full_like(count, min(min_points, N)), count)  # (B,) >= 1
     positions = torch.arange(num, device=points.device)[None, :] % size[:, None]
     index = order.gather(1, positions)

@@ -62,6 +62,7 @@ def samples(tmp_path_factory) -> dict[str, tuple[Any, Any]]:
         "subscribe": ("fsnet/frames/cam9", "fsnet/frames/cam9"),
         "categories": ("mug,can", ("mug", "can")),
         "convert nocs.src": (str(nocs), nocs),
+        "export.checkpoint": (str(root / "ckpt"), str(root / "ckpt")),
         "convert nocs.sets": ("camera_val,real_test", ("camera_val", "real_test")),
         "source": ("cam-9", "cam-9"),
         "model_name": ("shelf", "shelf"),
@@ -82,7 +83,7 @@ def samples(tmp_path_factory) -> dict[str, tuple[Any, Any]]:
 #: Settings every run of a command needs besides the one under test (the trainer needs a source of data;
 #: ``convert nocs`` gets a NOCS folder from the ``samples`` fixture).
 BASE_ENV = {"train": {"FSNET_SUBSCRIBE": "fsnet/frames/**"}, "dataset": {"FSNET_OUT": "unused-dataset"},
-            "train-detector": {"FSNET_DATA": "."}}
+            "train-detector": {"FSNET_DATA": "."}, "export": {"FSNET_OUT": "unused-export"}}
 #: Arguments a command needs besides the flag under test (``fsnet replay``'s folder: the command never runs).
 BASE_ARGS = {"replay": ["unused-folder"]}
 

@@ -1,0 +1,1 @@
+"""export: a pose model into PT2 or ONNX with its JSON sidecar (``fsnet export``)."""

@@ -16,6 +16,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from fsnet.shared.evaluation.table import ACCURACY_COLUMNS, PROTOCOL_VARIANTS
 from fsnet.tools.experiments.publish import studies_section
 
 #: (folder, what the setting is) in the order of the robustness table.
@@ -126,6 +127,30 @@ def detector_section(out_dir: Path) -> list[str]:
     return lines
 
 
+def protocol_section(out_dir: Path) -> list[str]:
+    """The published protocol's mean mAP with ground-truth boxes and with the detector's, in its three variants."""
+    runs = [(name, _load(out_dir / folder)) for name, folder in (("ground-truth boxes", "gt"),
+                                                                 ("detector boxes", "detector"))]
+    runs = [(name, loaded[0]["nocs_protocol"]) for name, loaded in runs
+            if loaded is not None and loaded[0].get("nocs_protocol", {}).get("mean") is not None]
+    if not runs:
+        return []
+    lines = ["## The published protocol (mAP, %)", "",
+             "The same estimates scored as the published evaluation code scores them (compute_mAP, "
+             "docs/evaluation.md): AP over score-ranked predictions, false positives included. **comparable** "
+             "computes pose AP only over the predictions and objects matched at 3D IoU 0.1, as every published "
+             "table does (the legacy-IoU row is the one to set beside them); **strict** over every object. With "
+             "ground-truth boxes every score is 1, so the ranking inside a category is the code's tie order.", "",
+             "| boxes | variant | " + " | ".join(label for _, label in ACCURACY_COLUMNS) + " |",
+             "|---|---|" + "|".join("---" for _ in ACCURACY_COLUMNS) + "|"]
+    for name, protocol in runs:
+        for key, label in PROTOCOL_VARIANTS:
+            ap = protocol["mean"]["ap"][key]
+            lines.append(f"| {name} | {label} | " + " | ".join(f"{100 * ap[k]:.1f}" for k, _ in ACCURACY_COLUMNS)
+                         + " |")
+    return [*lines, ""]
+
+
 def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = None,
                       studies: Path | None = None) -> Path:
     main = _load(out_dir / "gt")
@@ -165,6 +190,7 @@ def write_results_doc(out_dir: Path, doc: Path, training_notes: Path | None = No
         *robustness_table(out_dir),
         "",
         *detector_section(out_dir),
+        *protocol_section(out_dir),
         "## Main table (ground-truth boxes)",
         table.strip(),
         "",

@@ -5,15 +5,21 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fsnet.tools.results_doc import detector_section, robustness_table
+import numpy as np
+
+from fsnet.shared.evaluation.nocs_protocol import GroundTruthObject, NocsProtocol, PredictedObject
+from fsnet.tools.results_doc import detector_section, protocol_section, robustness_table
 
 
-def _report(folder: Path, accuracy: dict, run: dict, detection: dict | None = None) -> None:
+def _report(folder: Path, accuracy: dict, run: dict, detection: dict | None = None,
+            protocol: dict | None = None) -> None:
     folder.mkdir(parents=True)
     summary = {"mean": {"n_objects": 10, "accuracy": accuracy,
                         "errors": {"rot_err_deg_median": 5.0, "trans_err_cm_median": 1.0}}}
     if detection is not None:
         summary["detection"] = detection
+    if protocol is not None:
+        summary["nocs_protocol"] = protocol
     (folder / "metrics.json").write_text(json.dumps(summary))
     (folder / "run.json").write_text(json.dumps(run))
 
@@ -49,3 +55,24 @@ def test_the_section_scores_the_detector_against_its_targets_and_the_ground_trut
     assert "| mug | 5 | 89.0 | 44.5 | 0 | - | - |" in lines
     assert lines[-2] == "| **mean** | | 94.0 | 47.0 | | 80.0 | 40.0 |"
     assert any(row.startswith("| meshes-detector: ") for row in robustness_table(tmp_path))
+
+
+def test_the_protocol_section_gives_each_variant_of_each_box_source(tmp_path):
+    run = {"data": "data/test"}
+    assert protocol_section(tmp_path) == []
+    eye = np.eye(3)
+    protocol = NocsProtocol()
+    # One exact prediction and one far false positive ranked above it: AP 1/2 everywhere but in the comparable
+    # pose columns, which the IoU 0.1 gate rids of the false positive.
+    t, size = np.array([0.0, 0.0, 1.0]), np.array([0.1, 0.1, 0.1])
+    protocol.add_image([GroundTruthObject("camera", eye, t, size, symmetric=False)],
+                       [PredictedObject("camera", 0.9, eye, t + [2.0, 0, 2], size),
+                        PredictedObject("camera", 0.8, eye, t, size)])
+    _report(tmp_path / "gt", {"iou50": 1.0}, run, protocol=protocol.summary())
+    lines = protocol_section(tmp_path)
+    assert lines[0] == "## The published protocol (mAP, %)"
+    rows = [line for line in lines if line.startswith("| ground-truth boxes |")]
+    assert rows[0] == ("| ground-truth boxes | comparable, legacy IoU (published tables) | 50.0 | 50.0 | 50.0 | 100.0 "
+                       "| 100.0 | 100.0 | 100.0 | 100.0 |")
+    assert rows[2] == "| ground-truth boxes | strict, exact IoU | " + " | ".join(["50.0"] * 8) + " |"
+    assert not any(line.startswith("| detector boxes |") for line in lines)

@@ -256,6 +256,8 @@ def bench_model(
     device: Annotated[str | None, typer.Option(help="cpu or cuda [default: cuda when available]")] = None,
     reference: Annotated[bool, typer.Option(help="also time the eager gcn3d-style reference")] = True,
     torch_threads: Annotated[int, typer.Option(min=1, help="torch intra-op threads (1: steady on a shared CPU)")] = 1,
+    onnxruntime: Annotated[bool, typer.Option(help="also time the model exported to ONNX under ONNX Runtime at the "
+                                              "serving batches (CPU; the export extra)")] = False,
     json_path: JsonOpt = None,
 ) -> None:
     """FS-Net inference latency (batch 1, 8) and training throughput (batch 32) vs an eager reference."""
@@ -267,7 +269,7 @@ def bench_model(
     torch.set_num_threads(torch_threads)
 
     figures = run_model_bench(tuple(p.strip() for p in presets.split(",") if p.strip()), device=device,
-                              reference=reference, progress=typer.echo)
+                              reference=reference, progress=typer.echo, onnxruntime=onnxruntime)
     write_json(json_path, figures)
 
 

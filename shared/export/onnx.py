@@ -8,7 +8,8 @@ on: kNN squared distances are summed x, y, z in order with each operation rounde
 built without fused multiply-adds for that), and every ranking is a ``TopK``, whose order for equal keys
 ONNX specifies as the lower index first, the order of the native kernel and of the stable sorts of eager
 torch. The aggregation becomes the torch kernel's loop over the k neighbours with a running maximum
-(k unrolled steps of a small matmul, a gather and a max), never the materialised B x N x k x S*C tensor.
+(k unrolled steps of a small matmul, a gather and a max), never the materialised B x N x k x S*C tensor, and
+without the arg-max that only the backward reads (:func:`save_onnx` checks that nothing in the graph does).
 
 ``onnx``, ``onnxscript`` (the exporter) and ``onnxruntime`` are the optional ``export`` extra
 (``pip install -e '.[export]'``); without them this module still imports, and using it says what to install.
@@ -33,7 +34,7 @@ def _knn(query, ref, k, exclude_self, backend):
 
 
 def _aggregate(dirs, nbr, support, linear_out, channels, backend):
-    return gcn_ops.torch_aggregate_forward(dirs, nbr, support, linear_out, channels)
+    return gcn_ops.torch_aggregate_forward(dirs, nbr, support, linear_out, channels, argmax=False)
 
 
 def _argsort(keys, descending):
@@ -66,6 +67,10 @@ def save_onnx(program: torch.export.ExportedProgram, inputs: tuple[torch.Tensor,
         _require(module)
     import onnx
 
+    for node in program.graph.nodes:
+        if node.target is torch.ops.fsnet.gcn_aggregate.default and any(
+                user.args[1] != 0 and user.users for user in node.users):
+            raise ValueError("the graph reads the 3DGC arg-max, which the ONNX decomposition does not compute")
     decomposed = program.run_decompositions(DECOMPOSITIONS)
     quiet = [logging.getLogger(name) for name in ("onnx_ir", "onnxscript")]  # a line per rewrite at INFO
     levels = [logger.level for logger in quiet]

@@ -201,9 +201,14 @@ def gcn_aggregate_reference(dirs: torch.Tensor, nbr: torch.Tensor, support: torc
 # ---------------------------------------------------------------------------------------------------------
 
 def torch_aggregate_forward(dirs: torch.Tensor, nbr: torch.Tensor, support: torch.Tensor,
-                            linear_out: torch.Tensor | None, channels: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The torch kernel's forward: (out (B, N, C), arg-max (B, N, S * C) uint8), written out of place (it is also
-    what an ONNX export computes in the custom op's place, shared/export/onnx.py)."""
+                            linear_out: torch.Tensor | None, channels: int,
+                            argmax: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """The torch kernel's forward: (out (B, N, C), arg-max (B, N, S * C) uint8), written out of place.
+
+    ``argmax=False`` keeps the running maximum alone and leaves the arg-max zero: what an ONNX export computes
+    in the custom op's place (shared/export/onnx.py), where nothing reads the arg-max (only the backward does),
+    and which halves ONNX Runtime's time.
+    """
     B, N, K, _ = dirs.shape
     SC = support.shape[1]
     S = SC // channels
@@ -216,10 +221,12 @@ def torch_aggregate_forward(dirs: torch.Tensor, nbr: torch.Tensor, support: torc
             v = v * gather_points(feat, nbr[:, :, j])
         if best is None:
             best = v
-        else:
+        elif argmax:
             better = v > best
             best = torch.where(better, v, best)
             arg = arg.masked_fill(better, j)
+        else:
+            best = torch.maximum(best, v)
     out = best.view(B, N, S, channels).sum(dim=2)
     if linear_out is not None:
         out = out + linear_out[..., :channels]

@@ -10,7 +10,12 @@ crops of the preset's point count (shared/model/synthetic.py):
   neighbour tensor materialised, the heads' concatenated input built: written like the public
   gcn3d.py), same weights; ``P_train_speedup`` is the ratio;
 - ``P_peak_mem_mb``: peak memory during the fast training steps: on CUDA the peak allocated by
-  torch, on CPU the process's peak resident set (Linux VmHWM, reset before the steps), MB.
+  torch, on CPU the process's peak resident set (Linux VmHWM, reset before the steps), MB;
+- with ``onnxruntime`` (CPU): ``P_onnxruntime_ms_bB`` the same weights exported to ONNX
+  (shared/export) and run by ONNX Runtime with as many threads as torch, post-processing included, and
+  ``P_onnxruntime_torch_ms_bB`` eager torch timed in the same loop (the two alternate, so a busy
+  neighbour slows both alike), milliseconds per object at the batches of :data:`SERVING_BATCHES`;
+  ``P_onnxruntime_speedup_bB`` is torch's time over ONNX Runtime's.
 
 Times are the best of the repeats (the machine's capacity; on a shared machine the median mostly
 measures the neighbours). The benchmark prints nothing itself; ``progress`` receives one line per
@@ -30,6 +35,9 @@ from fsnet.shared.model import FSNet, preset_config
 from fsnet.shared.model.synthetic import synthetic_batch
 
 PRESETS = ("cpu", "paper")
+#: Network batches of ``fsnet serve`` at its default two draws per object (one and five objects) and the
+#: benchmark's own batches 1 and 8.
+SERVING_BATCHES = (1, 2, 8, 10)
 
 
 def _sync(device: torch.device) -> None:
@@ -48,6 +56,51 @@ def _best_seconds(fn: Callable[[], object], repeats: int, warmup: int, device: t
         _sync(device)
         times.append(time.perf_counter() - start)
     return min(times)
+
+
+def _best_alternating(fns: tuple[Callable[[], object], ...], repeats: int, warmup: int) -> list[float]:
+    """Best seconds of each function, timed in turn within every repeat (CPU)."""
+    for _ in range(warmup):
+        for fn in fns:
+            fn()
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, out in zip(fns, times, strict=True):
+            start = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - start)
+    return [min(t) for t in times]
+
+
+def bench_onnxruntime(name: str, model: FSNet, repeats: int, progress: Callable[[str], None]) -> dict[str, float]:
+    """ONNX Runtime against eager torch at :data:`SERVING_BATCHES` (keys in the module docstring)."""
+    import tempfile
+
+    from fsnet.shared.data import CropConfig
+    from fsnet.shared.export import export_model, load_export
+    from fsnet.shared.model.checkpoint import model_json
+
+    config = model.config
+    figures: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "onnx"
+        export_model(model, "onnx", folder, model_json(model), CropConfig(n_points=config.n_points),
+                     {"checkpoint": "fsnet bench model: the benchmark's random weights"})
+        exported = load_export(folder)
+        model.eval()
+        for b in SERVING_BATCHES:
+            batch = synthetic_batch(config.n_points, b, seed=b)
+            points, category = batch["points"], batch["category"]
+            with torch.inference_mode():
+                s_torch, s_ort = _best_alternating((lambda p=points, c=category: model(p, c),
+                                                    lambda p=points, c=category: exported(p, c)),
+                                                   repeats if b <= 2 else max(3, repeats // 4), 2)
+            figures[f"{name}_onnxruntime_torch_ms_b{b}"] = 1e3 * s_torch / b
+            figures[f"{name}_onnxruntime_ms_b{b}"] = 1e3 * s_ort / b
+            figures[f"{name}_onnxruntime_speedup_b{b}"] = s_torch / s_ort
+            progress(f"{name}: batch {b}: torch {1e3 * s_torch / b:.2f} ms per object, ONNX Runtime "
+                     f"{1e3 * s_ort / b:.2f} ms ({s_torch / s_ort:.2f}x)")
+    return figures
 
 
 def _reset_peak(device: torch.device) -> None:
@@ -86,7 +139,7 @@ def _train_step(model: FSNet, optimizer: torch.optim.Optimizer, batch: dict[str,
 
 def bench_preset(name: str, device: torch.device, train_batch: int = 32, train_steps: int = 3,
                  reference_steps: int = 2, infer_repeats: int = 20, reference: bool = True,
-                 progress: Callable[[str], None] | None = None) -> dict[str, float]:
+                 progress: Callable[[str], None] | None = None, onnxruntime: bool = False) -> dict[str, float]:
     """The figures of one preset (keys prefixed with ``name``)."""
     say = progress or (lambda _line: None)
     torch.manual_seed(0)
@@ -102,6 +155,10 @@ def bench_preset(name: str, device: torch.device, train_batch: int = 32, train_s
                               infer_repeats if b == 1 else max(3, infer_repeats // 4), 3, device)
         figures[f"{name}_infer_ms_b{b}"] = 1e3 * s / b
         say(f"{name}: inference at batch {b}: {figures[f'{name}_infer_ms_b{b}']:.2f} ms per object")
+    if onnxruntime:
+        if device.type != "cpu":
+            raise ValueError("the ONNX Runtime comparison runs on the CPU (--device cpu)")
+        figures.update(bench_onnxruntime(name, model, infer_repeats, say))
 
     train = _to(synthetic_batch(config.n_points, train_batch, seed=0), device)
     model.train()
@@ -130,7 +187,7 @@ def bench_preset(name: str, device: torch.device, train_batch: int = 32, train_s
 def run_model_bench(presets: tuple[str, ...] = PRESETS, device: str | torch.device | None = None,
                     train_batch: int = 32, train_steps: int = 3, reference_steps: int = 2,
                     infer_repeats: int = 20, reference: bool = True,
-                    progress: Callable[[str], None] | None = None) -> dict[str, float]:
+                    progress: Callable[[str], None] | None = None, onnxruntime: bool = False) -> dict[str, float]:
     """Run the model benchmark; returns the ``--json`` figures (see the module docstring).
 
     Args:
@@ -141,13 +198,14 @@ def run_model_bench(presets: tuple[str, ...] = PRESETS, device: str | torch.devi
         infer_repeats: timed forwards at batch 1 (a quarter of that at batch 8).
         reference: also time the eager reference (slow: tens of seconds a step for ``paper`` on a CPU).
         progress: called with one line of text per measurement.
+        onnxruntime: also time the model exported to ONNX under ONNX Runtime (CPU; needs the export extra).
     """
     dev = torch.device(device) if device is not None else torch.device("cuda" if torch.cuda.is_available()
                                                                         else "cpu")
     figures: dict[str, float] = {}
     for name in presets:
         figures.update(bench_preset(name, dev, train_batch, train_steps, reference_steps, infer_repeats,
-                                    reference, progress))
+                                    reference, progress, onnxruntime))
     figures["threads"] = float(torch.get_num_threads())
     figures["cuda"] = float(dev.type == "cuda")
     return figures

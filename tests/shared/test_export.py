@@ -106,6 +106,26 @@ def test_pt2_reproduces_eager_poses_on_rendered_objects(eager, pt2_export, crops
     assert found.seg_logits_max_abs == 0.0  # the same ops on the same kernels: bit for bit
 
 
+def test_pt2_runs_on_the_torch_kernels_where_the_native_ones_are_unavailable(eager, pt2_export, crops, monkeypatch):
+    # FSNET_NATIVE=0 is a machine without a compiler: the program names the native kernels, its ops run the
+    # torch ones, and since both pick the same neighbours (ties included) the poses stay within tolerance.
+    from fsnet.shared.model.gcn_ops import native_available
+
+    if not native_available():
+        pytest.skip("the native kernels did not build here: there is nothing to fall back from")
+    points, category = crops
+    with torch.no_grad():
+        expected = eager(points, category)  # the native kernels
+    exported = load_export(pt2_export)
+    monkeypatch.setenv("FSNET_NATIVE", "0")
+    assert not native_available()
+    found = parity(expected, exported(points, category))
+    assert found.rotation_deg_max <= TOLERANCE_DEG, found.describe()
+    assert found.translation_mm_max <= TOLERANCE_MM and found.size_mm_max <= TOLERANCE_MM, found.describe()
+    assert found.object_index_equal
+    assert 0 < found.seg_logits_max_abs < 1e-3  # other kernels, other rounding: not bit for bit any more
+
+
 def test_onnx_reproduces_eager_poses_on_rendered_objects(eager, onnx_export, crops):
     found = _assert_parity(eager, load_export(onnx_export), crops)
     # Float rounding of other kernels only: before, different neighbours on ties moved logits by up to 1.8.

@@ -103,6 +103,10 @@ def export_model(model: FSNet, export_format: ExportFormat, out: Path, model_jso
         ExportError: see the module docstring; MissingExtraError (shared/export/onnx.py) for ONNX without the
             export extra.
     """
+    if export_format == "onnx":
+        from fsnet.shared.export.onnx import require
+
+        require()  # the exporter and the runtime of the check, before anything is written
     model = model.eval()
     out = Path(out)
     _prepare(out)

@@ -53,18 +53,19 @@ class MissingExtraError(RuntimeError):
     """An ONNX export or ONNX Runtime session without the optional ``export`` extra installed."""
 
 
-def _require(module: str) -> None:
+def require(*modules: str) -> None:
+    """Raise :class:`MissingExtraError` naming the first of ``modules`` (default: the whole extra) not installed."""
     import importlib.util
 
-    if importlib.util.find_spec(module) is None:
-        raise MissingExtraError(f"{module} is not installed: ONNX export and ONNX Runtime need the export extra "
-                                f"({EXTRA})")
+    for module in modules or ("onnx", "onnxscript", "onnxruntime"):
+        if importlib.util.find_spec(module) is None:
+            raise MissingExtraError(f"{module} is not installed: ONNX export and ONNX Runtime need the export "
+                                    f"extra ({EXTRA})")
 
 
 def save_onnx(program: torch.export.ExportedProgram, inputs: tuple[torch.Tensor, ...], path: Path) -> int:
     """Write ``program`` (shared/export/graph.py ``capture``) as one self-contained ONNX file; returns its opset."""
-    for module in ("onnx", "onnxscript"):
-        _require(module)
+    require("onnx", "onnxscript")
     import onnx
 
     for node in program.graph.nodes:
@@ -99,7 +100,7 @@ class OrtNetwork:
     """
 
     def __init__(self, path: Path, threads: int | None = None) -> None:
-        _require("onnxruntime")
+        require("onnxruntime")
         import onnxruntime as ort
 
         options = ort.SessionOptions()

@@ -179,3 +179,15 @@ def test_bad_checkpoint_or_folder_is_refused_before_anything_is_written(tmp_path
         export_checkpoint(DEFAULT_MODEL_DIR, "pt2", busy)
     assert sorted(p.name for p in busy.iterdir()) == ["notes.txt"]
     assert not (tmp_path / "out").exists()
+
+
+def test_onnx_without_the_export_extra_is_refused_before_anything_is_written(tmp_path, monkeypatch):
+    import importlib.util
+
+    from fsnet.shared.export.onnx import MissingExtraError
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnxruntime" else real(name, *a))
+    with pytest.raises(MissingExtraError, match=r"onnxruntime is not installed.*\[export\]"):
+        export_checkpoint(DEFAULT_MODEL_DIR, "onnx", tmp_path / "out")
+    assert not (tmp_path / "out").exists()

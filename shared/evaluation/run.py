@@ -106,12 +106,15 @@ def streamed(frames: BopFrames, count: int, workers: int) -> Iterable[Frame]:
 
 
 def protocol_image(frame: Frame, estimate: PoseEstimate) -> tuple[list[GroundTruthObject], list[PredictedObject]]:
-    """A frame's visible objects and every pose asked for in it, as the NOCS protocol takes them."""
+    """A frame's visible objects and every pose asked for in it, as the NOCS protocol takes them; with
+    ground-truth boxes, an annotated object without a box was never detected, so its failed pose is no prediction."""
+    visible = [o for o in frame.meta.objects if o.bbox_xyxy is not None]
     gts = [GroundTruthObject(o.category, o.rotation_matrix(), np.asarray(o.translation_m), np.asarray(o.size_m),
-                             o.symmetric_about_y()) for o in frame.meta.objects if o.bbox_xyxy is not None]
+                             o.symmetric_about_y()) for o in visible]
+    asked = [p for p in estimate.objects if p.instance_id is None or p.instance_id in {o.instance_id for o in visible}]
     preds = [PredictedObject(p.category, p.score, np.asarray(p.rotation), np.asarray(p.translation_m),
                              np.asarray(p.size_m)) if p.error is None and p.rotation is not None
-             else PredictedObject(p.category, p.score) for p in estimate.objects]
+             else PredictedObject(p.category, p.score) for p in asked]
     return gts, preds
 
 

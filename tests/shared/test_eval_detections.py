@@ -217,6 +217,9 @@ def test_boxes_from_a_file_pose_as_ground_truth_boxes_do(tiny, tmp_path):
     by_gt, _ = evaluate_checkpoint(DEFAULT_MODEL_DIR, tiny, tmp_path / "gt", progress=False, n_overlays=0)
     errors = [(o["rot_err_deg"], o["trans_err_cm"]) for o in by_boxes["objects"]]
     assert sorted(errors) == sorted((o["rot_err_deg"], o["trans_err_cm"]) for o in by_gt["objects"])
+    # The protocol sees the same predictions either way: objects without a box are no detections.
+    assert by_gt["nocs_protocol"]["mean"]["n_predictions"] == by_boxes["nocs_protocol"]["mean"]["n_predictions"]
+    assert by_gt["nocs_protocol"]["mean"]["ap"] == by_boxes["nocs_protocol"]["mean"]["ap"]
 
 
 def test_eval_refuses_detections_with_several_splits_and_without_the_flag(tiny, tmp_path):

@@ -37,6 +37,10 @@ def _aggregate(dirs, nbr, support, linear_out, channels, backend):
     return gcn_ops.torch_aggregate_forward(dirs, nbr, support, linear_out, channels, argmax=False)
 
 
+def _aggregate_inference(dirs, nbr, support, linear_out, channels, backend):
+    return _aggregate(dirs, nbr, support, linear_out, channels, backend)[0]
+
+
 def _argsort(keys, descending):
     return stable_argsort_topk(keys, descending)
 
@@ -45,6 +49,7 @@ def _argsort(keys, descending):
 DECOMPOSITIONS = {
     torch.ops.fsnet.knn.default: _knn,
     torch.ops.fsnet.gcn_aggregate.default: _aggregate,
+    torch.ops.fsnet.gcn_aggregate_inference.default: _aggregate_inference,
     torch.ops.fsnet.stable_argsort.default: _argsort,
 }
 

@@ -20,7 +20,7 @@ import torch.nn as nn
 
 from fsnet.shared.model.config import EncoderConfig
 from fsnet.shared.model.gcn3d import GraphConv, Impl, PointHierarchy, SurfaceConv, pool_features
-from fsnet.shared.model.gcn_ops import gather_points
+from fsnet.shared.model.gcn_ops import gather_points, gather_points_reference
 
 
 @dataclass
@@ -50,11 +50,12 @@ class PointFeatures:
         return up if index is None else up.gather(1, index)
 
     def dense(self, index: torch.Tensor | None = None) -> torch.Tensor:
-        """The concatenated per-point feature (B, M, channels) of original points ``index`` (or all)."""
+        """The concatenated per-point feature (B, M, channels) of original points ``index`` (or all): the
+        reference path's input to a head."""
         parts = []
         for feature, res in zip(self.maps, self.resolution, strict=True):
             rows = self.rows(res, index)
-            parts.append(feature if rows is None else gather_points(feature, rows))
+            parts.append(feature if rows is None else gather_points_reference(feature, rows))
         M = parts[0].shape[1]
         parts.append(self.onehot[:, None, :].expand(-1, M, -1))
         return torch.cat(parts, dim=-1)

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 from fsnet.shared.model.gcn_ops import (
     Backend,
     gather_points,
+    gather_points_reference,
     gcn_aggregate,
     gcn_aggregate_reference,
     knn_indices,
@@ -173,7 +174,7 @@ def pool_features(features: torch.Tensor, level: GraphLevel, kept: torch.Tensor,
         window = torch.cat([self_index, window], dim=-1)  # (B, N, P + 1)
     if impl == "reference":
         # The public formulation: pool every point, then keep a subset.
-        pooled = gather_points(features, window).max(dim=2).values
-        return gather_points(pooled, kept)
+        pooled = gather_points_reference(features, window).max(dim=2).values
+        return gather_points_reference(pooled, kept)
     window = window.gather(1, kept.unsqueeze(-1).expand(-1, -1, window.shape[-1]))
     return gather_points(features, window).max(dim=2).values

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from fsnet.shared.model.draws import random_draws
 from fsnet.shared.model.gcn3d import GraphConv, build_hierarchy
@@ -33,6 +34,39 @@ def test_aggregate_op_passes_opcheck(backend, surface):
     dirs, nbr, support, linear_out, C = _problem(N=40, K=6, S=3, C=4)
     args = (dirs, nbr, support, None if surface else linear_out, C, backend)
     torch.library.opcheck(torch.ops.fsnet.gcn_aggregate.default, args)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("surface", [False, True])
+def test_inference_aggregate_op_passes_opcheck_and_equals_the_differentiable_one(backend, surface):
+    dirs, nbr, support, linear_out, C = _problem(N=40, K=6, S=3, C=4)
+    args = (dirs, nbr, support.detach(), None if surface else linear_out.detach(), C, backend)
+    torch.library.opcheck(torch.ops.fsnet.gcn_aggregate_inference.default, args)
+    out, _ = torch.ops.fsnet.gcn_aggregate(*args)
+    assert torch.equal(torch.ops.fsnet.gcn_aggregate_inference(*args), out)
+
+
+class _OpLog(TorchDispatchMode):
+    def __init__(self):
+        super().__init__()
+        self.ops: list[str] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        self.ops.append(str(func))
+        return func(*args, **(kwargs or {}))
+
+
+def test_aggregation_keeps_the_arg_max_only_where_a_gradient_is_wanted():
+    dirs, nbr, support, linear_out, C = _problem(N=40, K=6, S=3, C=4)
+    calls = {}
+    for name, grad, lin in (("no_grad", False, linear_out), ("grad", True, linear_out),
+                            ("constant input", True, linear_out.detach())):
+        with torch.set_grad_enabled(grad), _OpLog() as log:
+            gcn_aggregate(dirs, nbr, support.detach() if name == "constant input" else support, lin, C, "torch")
+        calls[name] = {op for op in log.ops if op.startswith("fsnet.")}
+    assert calls == {"no_grad": {"fsnet.gcn_aggregate_inference.default"},
+                     "grad": {"fsnet.gcn_aggregate.default"},
+                     "constant input": {"fsnet.gcn_aggregate_inference.default"}}
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -65,8 +65,11 @@ def test_knn_rejects_too_few_points():
 
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("surface", [False, True])
-def test_fast_aggregation_matches_reference_values_and_gradients(backend, surface):
-    dirs, nbr, support, linear_out, C = _problem()
+# S * C = 15: the native kernels' vector tiles wrap past C and leave a remainder done one support at a time;
+# S * C = 112: whole tiles, each within one support's channels.
+@pytest.mark.parametrize("supports, channels", [(3, 5), (7, 16)])
+def test_fast_aggregation_matches_reference_values_and_gradients(backend, surface, supports, channels):
+    dirs, nbr, support, linear_out, C = _problem(S=supports, C=channels)
     lin = None if surface else linear_out
     ref = gcn_aggregate_reference(dirs, nbr, support, lin, C)
     fast = gcn_aggregate(dirs, nbr, support, lin, C, backend)

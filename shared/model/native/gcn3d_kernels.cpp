@@ -14,8 +14,57 @@
 #include <limits>
 #include <vector>
 #include <omp.h>
+#if defined(__AVX__)
+#include <immintrin.h>
+#endif
 
 namespace {
+
+// 32-byte vectors in GCC's vector extensions (AVX2 registers under -march=native, pairs of SSE registers
+// elsewhere): W lanes of T, and integer lanes of the same width for masks and neighbour numbers. Loads and
+// stores go through memcpy, so no pointer needs more than T's alignment.
+template <typename T>
+struct Simd;
+template <>
+struct Simd<float> {
+  typedef float V __attribute__((vector_size(32)));
+  typedef int32_t L;
+  typedef L I __attribute__((vector_size(32)));
+  typedef uint8_t U8 __attribute__((vector_size(8)));
+  static constexpr int W = 8;
+};
+template <>
+struct Simd<double> {
+  typedef double V __attribute__((vector_size(32)));
+  typedef int64_t L;
+  typedef L I __attribute__((vector_size(32)));
+  typedef uint8_t U8 __attribute__((vector_size(4)));
+  static constexpr int W = 4;
+};
+
+template <typename V, typename T>
+inline V load(const T* p) {
+  V v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
+template <typename V, typename T>
+inline void store(T* p, V v) {
+  std::memcpy(p, &v, sizeof v);
+}
+
+// Whether any lane of a comparison's mask is set.
+template <typename I>
+inline bool any_lane(I m) {
+#if defined(__AVX__)
+  return !_mm256_testz_si256(reinterpret_cast<__m256i>(m), reinterpret_cast<__m256i>(m));
+#else
+  for (int l = 0; l < static_cast<int>(sizeof(I) / sizeof(m[0])); ++l)
+    if (m[l]) return true;
+  return false;
+#endif
+}
 
 // No fused multiply-add in the distances: d = (dx*dx + dy*dy) + dz*dz rounded after every operation is what
 // plain tensor ops compute (torch's kernels, an exported ONNX graph), so every implementation finds the same
@@ -27,18 +76,22 @@ void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, i
               int64_t* out, int threads) {
   // Squared distances from explicit differences (not |a|^2 + |b|^2 - 2ab): the same pair always gets the
   // same bits whichever level or batch it is computed in, so neighbour sets are reproducible.
-#pragma omp parallel for schedule(static) num_threads(threads)
-  for (int64_t r = 0; r < B * Nq; ++r) {
-    const int64_t b = r / Nq, i = r % Nq;
-    const T qx = query[r * 3], qy = query[r * 3 + 1], qz = query[r * 3 + 2];
-    const T* rb = ref + b * Nr * 3;
-    std::vector<T> best_d(K, std::numeric_limits<T>::infinity());
-    std::vector<int64_t> best_i(K, -1);
-    for (int64_t j = 0; j < Nr; ++j) {
-      if (exclude_self && j == i) continue;
-      const T dx = rb[j * 3] - qx, dy = rb[j * 3 + 1] - qy, dz = rb[j * 3 + 2] - qz;
-      const T d = dx * dx + dy * dy + dz * dz;
-      if (!(d < best_d[K - 1])) continue;  // strict: on ties the lower index, seen first, stays
+  // W distances at a time from the reference points laid out by coordinate (x..., y..., z... per sample);
+  // a lane enters the sorted list only if it beats the current K-th, lanes in index order, so the result is
+  // that of one distance at a time: on ties the lower index, seen first, stays.
+  using V = typename Simd<T>::V;
+  constexpr int W = Simd<T>::W;
+  std::vector<T> soa(static_cast<size_t>(B * Nr * 3));
+  for (int64_t b = 0; b < B; ++b)
+    for (int64_t j = 0; j < Nr; ++j)
+      for (int a = 0; a < 3; ++a) soa[(b * 3 + a) * Nr + j] = ref[(b * Nr + j) * 3 + a];
+  const T inf = std::numeric_limits<T>::infinity();
+#pragma omp parallel num_threads(threads)
+  {
+    std::vector<T> best_d(K);
+    std::vector<int64_t> best_i(K);
+    auto insert = [&](T d, int64_t j) {
+      if (!(d < best_d[K - 1])) return;
       int64_t p = K - 1;
       while (p > 0 && d < best_d[p - 1]) {
         best_d[p] = best_d[p - 1];
@@ -47,39 +100,110 @@ void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, i
       }
       best_d[p] = d;
       best_i[p] = j;
+    };
+#pragma omp for schedule(static)
+    for (int64_t r = 0; r < B * Nq; ++r) {
+      const int64_t b = r / Nq, i = r % Nq;
+      const T qx = query[r * 3], qy = query[r * 3 + 1], qz = query[r * 3 + 2];
+      const T* rx = soa.data() + b * 3 * Nr;
+      const T* ry = rx + Nr;
+      const T* rz = ry + Nr;
+      std::fill(best_d.begin(), best_d.end(), inf);
+      std::fill(best_i.begin(), best_i.end(), int64_t(-1));
+      int64_t j0 = 0;
+      for (; j0 + W <= Nr; j0 += W) {
+        const V dx = load<V>(rx + j0) - qx, dy = load<V>(ry + j0) - qy, dz = load<V>(rz + j0) - qz;
+        V d = dx * dx + dy * dy + dz * dz;
+        if (exclude_self && i >= j0 && i < j0 + W) d[i - j0] = inf;  // never its own neighbour
+        if (!any_lane(d < best_d[K - 1])) continue;
+        for (int l = 0; l < W; ++l) insert(d[l], j0 + l);
+      }
+      for (int64_t j = j0; j < Nr; ++j) {
+        if (exclude_self && j == i) continue;
+        const T dx = rx[j] - qx, dy = ry[j] - qy, dz = rz[j] - qz;
+        insert(dx * dx + dy * dy + dz * dz, j);
+      }
+      std::memcpy(out + r * K, best_i.data(), K * sizeof(int64_t));
     }
-    std::memcpy(out + r * K, best_i.data(), K * sizeof(int64_t));
   }
 }
 
 #pragma GCC pop_options
 
-// One neighbour's candidates for every (s, c): v = relu(d . u_sc) * f_sc (f = 1 without features), kept
-// where larger than the running best. Separate instantiations keep the inner loop branch-free.
-template <typename T, bool HasFeat, bool First>
-inline void update_best(T dx, T dy, T dz, const T* u0, const T* u1, const T* u2, const T* f, int64_t SC,
-                        uint8_t j, T* best, uint8_t* arg) {
-  for (int64_t sc = 0; sc < SC; ++sc) {
-    T t = dx * u0[sc] + dy * u1[sc] + dz * u2[sc];
+// The cosine of a neighbour direction with support sc, one expression for every kernel (and lane width): the
+// backward recomputes it and must find the same bits, so its relu masks are the forward's.
+template <typename X, typename U>
+inline X support_cosine(X dx, X dy, X dz, U u0, U u1, U u2) {
+  return dx * u0 + dy * u1 + dz * u2;
+}
+
+// One neighbour's candidates for every (s, c) of [sc0, sc1): v = relu(d . u_sc) * f_sc (f = 1 without
+// features), kept where larger than the running best. Separate instantiations keep the inner loop branch-free.
+template <typename T, bool HasFeat, bool First, bool Argmax>
+inline void update_best(T dx, T dy, T dz, const T* u0, const T* u1, const T* u2, const T* f, int64_t sc0,
+                        int64_t sc1, uint8_t j, T* best, uint8_t* arg) {
+  for (int64_t sc = sc0; sc < sc1; ++sc) {
+    T t = support_cosine(dx, dy, dz, u0[sc], u1[sc], u2[sc]);
     t = t > T(0) ? t : T(0);
     const T v = HasFeat ? t * f[sc] : t;
     if (First) {
       best[sc] = v;
-      arg[sc] = 0;
+      if (Argmax) arg[sc] = 0;
     } else {
       const bool up = v > best[sc];
       best[sc] = up ? v : best[sc];
-      arg[sc] = up ? j : arg[sc];
+      if (Argmax) arg[sc] = up ? j : arg[sc];
     }
+  }
+}
+
+// The running maximum of R vectors of supports [sc0, sc0 + R*W) over all K neighbours, kept in registers
+// (the arg-max as integer lanes, narrowed to uint8 once at the end): the same comparisons as update_best.
+template <typename T, int R, bool HasFeat, bool Argmax>
+inline void best_block(const T* d, const int64_t* nb, const T* u0, const T* u1, const T* u2, const T* feat,
+                       int64_t row0, int64_t feat_stride, int64_t K, int64_t sc0, T* best, uint8_t* arg) {
+  using V = typename Simd<T>::V;
+  using I = typename Simd<T>::I;
+  constexpr int W = Simd<T>::W;
+  V ua[R], ub[R], uc[R], bv[R] = {};
+  I av[R] = {};
+#pragma GCC unroll 4
+  for (int q = 0; q < R; ++q) {
+    ua[q] = load<V>(u0 + sc0 + q * W);
+    ub[q] = load<V>(u1 + sc0 + q * W);
+    uc[q] = load<V>(u2 + sc0 + q * W);
+  }
+  // K >= 1: neighbour 0 starts the maximum, the others replace it where strictly larger.
+  for (int64_t j = 0; j < K; ++j) {
+    const V dx = V{} + d[j * 3], dy = V{} + d[j * 3 + 1], dz = V{} + d[j * 3 + 2];
+    const T* f = HasFeat ? feat + (row0 + nb[j]) * feat_stride + sc0 : nullptr;
+    const I jv = I{} + static_cast<typename Simd<T>::L>(j);
+#pragma GCC unroll 4
+    for (int q = 0; q < R; ++q) {
+      V t = support_cosine(dx, dy, dz, ua[q], ub[q], uc[q]);
+      t = t > V{} ? t : V{};
+      const V v = HasFeat ? t * load<V>(f + q * W) : t;
+      const I up = j == 0 ? ~I{} : (v > bv[q]);
+      bv[q] = up ? v : bv[q];
+      if (Argmax) av[q] = up ? jv : av[q];
+    }
+  }
+#pragma GCC unroll 4
+  for (int q = 0; q < R; ++q) {
+    store(best + sc0 + q * W, bv[q]);
+    if (Argmax) store(arg + sc0 + q * W, __builtin_convertvector(av[q], typename Simd<T>::U8));
   }
 }
 
 // feat == nullptr: surface convolution (f = 1). Otherwise feat points at the first support channel of
 // row 0 and rows are feat_stride apart; centre (may be nullptr) likewise with the same stride.
-template <typename T>
-void aggregate_forward_impl(const T* dirs, const int64_t* nbr, const T* sup, const T* feat, const T* centre,
+// argmax == nullptr: inference, no arg-max kept (only the backward reads it).
+template <typename T, bool HasFeat, bool Argmax>
+void aggregate_forward_rows(const T* dirs, const int64_t* nbr, const T* sup, const T* feat, const T* centre,
                             int64_t feat_stride, int64_t B, int64_t N, int64_t K, int64_t S, int64_t C,
                             T* out, uint8_t* argmax, int threads) {
+  constexpr int W = Simd<T>::W;
+  constexpr int R = 2;
   const int64_t SC = S * C;
   const T* u0 = sup;
   const T* u1 = sup + SC;
@@ -89,21 +213,23 @@ void aggregate_forward_impl(const T* dirs, const int64_t* nbr, const T* sup, con
     std::vector<T> best(SC);
 #pragma omp for schedule(static)
     for (int64_t r = 0; r < B * N; ++r) {
-      const int64_t b = r / N;
+      const int64_t row0 = (r / N) * N;
       const T* d = dirs + r * K * 3;
       const int64_t* nb = nbr + r * K;
-      uint8_t* arg = argmax + r * SC;
-      for (int64_t j = 0; j < K; ++j) {
-        const T dx = d[j * 3], dy = d[j * 3 + 1], dz = d[j * 3 + 2];
+      uint8_t* arg = Argmax ? argmax + r * SC : nullptr;
+      int64_t sc = 0;
+      for (; sc + R * W <= SC; sc += R * W)
+        best_block<T, R, HasFeat, Argmax>(d, nb, u0, u1, u2, feat, row0, feat_stride, K, sc, best.data(), arg);
+      for (; sc + W <= SC; sc += W)
+        best_block<T, 1, HasFeat, Argmax>(d, nb, u0, u1, u2, feat, row0, feat_stride, K, sc, best.data(), arg);
+      for (int64_t j = 0; j < K && sc < SC; ++j) {  // the last SC % W supports, one at a time
+        const T* f = HasFeat ? feat + (row0 + nb[j]) * feat_stride : nullptr;
         const uint8_t jj = static_cast<uint8_t>(j);
-        if (feat) {
-          const T* f = feat + (b * N + nb[j]) * feat_stride;
-          if (j == 0) update_best<T, true, true>(dx, dy, dz, u0, u1, u2, f, SC, jj, best.data(), arg);
-          else update_best<T, true, false>(dx, dy, dz, u0, u1, u2, f, SC, jj, best.data(), arg);
-        } else {
-          if (j == 0) update_best<T, false, true>(dx, dy, dz, u0, u1, u2, nullptr, SC, jj, best.data(), arg);
-          else update_best<T, false, false>(dx, dy, dz, u0, u1, u2, nullptr, SC, jj, best.data(), arg);
-        }
+        if (j == 0)
+          update_best<T, HasFeat, true, Argmax>(d[0], d[1], d[2], u0, u1, u2, f, sc, SC, jj, best.data(), arg);
+        else
+          update_best<T, HasFeat, false, Argmax>(d[j * 3], d[j * 3 + 1], d[j * 3 + 2], u0, u1, u2, f, sc, SC, jj,
+                                                 best.data(), arg);
       }
       T* o = out + r * C;
       const T* ce = centre ? centre + r * feat_stride : nullptr;
@@ -112,6 +238,126 @@ void aggregate_forward_impl(const T* dirs, const int64_t* nbr, const T* sup, con
         const T* bs = best.data() + s * C;
         for (int64_t c = 0; c < C; ++c) o[c] += bs[c];
       }
+    }
+  }
+}
+
+template <typename T>
+void aggregate_forward_impl(const T* dirs, const int64_t* nbr, const T* sup, const T* feat, const T* centre,
+                            int64_t feat_stride, int64_t B, int64_t N, int64_t K, int64_t S, int64_t C,
+                            T* out, uint8_t* argmax, int threads) {
+  auto run = feat ? (argmax ? aggregate_forward_rows<T, true, true> : aggregate_forward_rows<T, true, false>)
+                  : (argmax ? aggregate_forward_rows<T, false, true> : aggregate_forward_rows<T, false, false>);
+  run(dirs, nbr, sup, feat, centre, feat_stride, B, N, K, S, C, out, argmax, threads);
+}
+
+// The backward of one sample over supports [sc0, sc0 + R*W), every point in turn: each neighbour j contributes
+// to the lanes whose arg-max it is (and whose relu is active), the other lanes add exact zeros, so every sum
+// is the one a loop over the arg-max neighbours alone makes, in the same order (points ascending). A tile of
+// supports keeps the sample's feature columns it reads and writes in cache and its support gradient in
+// registers.
+template <typename T, int R, bool HasFeat, bool GradFeat>
+inline void backward_tile(const T* dirs, const int64_t* nbr, const T* u0, const T* u1, const T* u2, const T* feat,
+                          int64_t feat_stride, int64_t b, int64_t N, int64_t K, int64_t SC, int64_t C,
+                          const T* grad_out, const uint8_t* argmax, T* grad_feat, T* gs, int64_t sc0,
+                          T* ftile, T* gtile) {
+  using V = typename Simd<T>::V;
+  using I = typename Simd<T>::I;
+  using L = typename Simd<T>::L;
+  constexpr int W = Simd<T>::W;
+  constexpr int RW = R * W;
+  // The tile's columns of the sample's features and of their gradient, packed (N, R*W): rows of the linear
+  // output are often a power of two apart, and a column of them would share a handful of cache sets.
+  if (HasFeat)
+    for (int64_t n = 0; n < N; ++n) std::memcpy(ftile + n * RW, feat + (b * N + n) * feat_stride + sc0, RW * sizeof(T));
+  if (GradFeat) std::memset(gtile, 0, N * RW * sizeof(T));
+  // The output channel c of every lane's support s * C + c: contiguous unless the tile wraps past C.
+  const int64_t c0 = sc0 % C;
+  const bool contiguous = c0 + RW <= C;
+  int64_t channel[RW];
+  for (int l = 0; l < RW; ++l) channel[l] = (sc0 + l) % C;
+  V ua[R], ub[R], uc[R], sx[R], sy[R], sz[R];
+#pragma GCC unroll 4
+  for (int q = 0; q < R; ++q) {
+    ua[q] = load<V>(u0 + sc0 + q * W);
+    ub[q] = load<V>(u1 + sc0 + q * W);
+    uc[q] = load<V>(u2 + sc0 + q * W);
+    sx[q] = load<V>(gs + sc0 + q * W);
+    sy[q] = load<V>(gs + SC + sc0 + q * W);
+    sz[q] = load<V>(gs + 2 * SC + sc0 + q * W);
+  }
+  for (int64_t i = 0; i < N; ++i) {
+    const int64_t r = b * N + i;
+    const T* d = dirs + r * K * 3;
+    const int64_t* nb = nbr + r * K;
+    const uint8_t* a = argmax + r * SC + sc0;
+    const T* g = grad_out + r * C;
+    T g_lanes[RW];
+    if (!contiguous)
+      for (int l = 0; l < RW; ++l) g_lanes[l] = g[channel[l]];
+    const T* g_tile = contiguous ? g + c0 : g_lanes;
+    V gv[R];
+    I av[R];
+#pragma GCC unroll 4
+    for (int q = 0; q < R; ++q) {
+      gv[q] = load<V>(g_tile + q * W);
+      av[q] = __builtin_convertvector(load<typename Simd<T>::U8>(a + q * W), I);
+    }
+    for (int64_t j = 0; j < K; ++j) {
+      const V dx = V{} + d[j * 3], dy = V{} + d[j * 3 + 1], dz = V{} + d[j * 3 + 2];
+      const int64_t row = nb[j] * RW;
+      const I jv = I{} + static_cast<L>(j);
+#pragma GCC unroll 4
+      for (int q = 0; q < R; ++q) {
+        const V t = support_cosine(dx, dy, dz, ua[q], ub[q], uc[q]);
+        const V gm = ((av[q] == jv) & (t > V{})) ? gv[q] : V{};  // g where j is the active arg-max, else 0
+        V w = gm;
+        if (HasFeat) w = gm * load<V>(ftile + row + q * W);
+        if (GradFeat) {
+          T* gf = gtile + row + q * W;
+          store(gf, load<V>(gf) + gm * t);
+        }
+        sx[q] += w * dx;
+        sy[q] += w * dy;
+        sz[q] += w * dz;
+      }
+    }
+  }
+#pragma GCC unroll 4
+  for (int q = 0; q < R; ++q) {
+    store(gs + sc0 + q * W, sx[q]);
+    store(gs + SC + sc0 + q * W, sy[q]);
+    store(gs + 2 * SC + sc0 + q * W, sz[q]);
+  }
+  if (GradFeat)
+    for (int64_t n = 0; n < N; ++n)
+      std::memcpy(grad_feat + (b * N + n) * feat_stride + sc0, gtile + n * RW, RW * sizeof(T));
+}
+
+// The last SC % W supports of one sample, one at a time, in the same order.
+template <typename T>
+void backward_tail(const T* dirs, const int64_t* nbr, const T* u0, const T* u1, const T* u2, const T* feat,
+                   int64_t feat_stride, int64_t b, int64_t N, int64_t K, int64_t SC, int64_t C, const T* grad_out,
+                   const uint8_t* argmax, T* grad_feat, T* gs, int64_t sc0) {
+  for (int64_t i = 0; i < N; ++i) {
+    const int64_t r = b * N + i;
+    const T* d = dirs + r * K * 3;
+    const int64_t* nb = nbr + r * K;
+    for (int64_t sc = sc0; sc < SC; ++sc) {
+      const int64_t j = argmax[r * SC + sc];
+      const T dx = d[j * 3], dy = d[j * 3 + 1], dz = d[j * 3 + 2];
+      const T t = support_cosine(dx, dy, dz, u0[sc], u1[sc], u2[sc]);
+      if (!(t > T(0))) continue;  // relu inactive: no gradient to the feature or the support
+      const T gg = grad_out[r * C + sc % C];
+      T w = gg;
+      if (feat) {
+        const int64_t row = b * N + nb[j];
+        w = gg * feat[row * feat_stride + sc];
+        if (grad_feat) grad_feat[row * feat_stride + sc] += gg * t;
+      }
+      gs[sc] += w * dx;
+      gs[SC + sc] += w * dy;
+      gs[2 * SC + sc] += w * dz;
     }
   }
 }
@@ -126,50 +372,41 @@ void aggregate_backward_impl(const T* dirs, const int64_t* nbr, const T* sup, co
                              int64_t feat_stride, int64_t B, int64_t N, int64_t K, int64_t S, int64_t C,
                              const T* grad_out, const uint8_t* argmax, T* grad_centre, T* grad_feat,
                              T* grad_sup, int threads) {
+  constexpr int W = Simd<T>::W;
+  constexpr int R = 2;
   const int64_t SC = S * C;
   const T* u0 = sup;
   const T* u1 = sup + SC;
   const T* u2 = sup + 2 * SC;
   const int nt = threads < 1 ? 1 : threads;
+  auto tile = feat ? (grad_feat ? backward_tile<T, R, true, true> : backward_tile<T, R, true, false>)
+                   : backward_tile<T, R, false, false>;
+  auto tile1 = feat ? (grad_feat ? backward_tile<T, 1, true, true> : backward_tile<T, 1, true, false>)
+                    : backward_tile<T, 1, false, false>;
   std::vector<T> partial(static_cast<size_t>(nt) * 3 * SC, T(0));
 #pragma omp parallel num_threads(nt)
   {
     T* gs = partial.data() + static_cast<size_t>(omp_get_thread_num()) * 3 * SC;
+    std::vector<T> ftile(feat ? N * R * W : 0), gtile(grad_feat ? N * R * W : 0);
+    const int64_t tail = SC - SC % W;  // tiles write their columns whole; the tail accumulates into zeros
 #pragma omp for schedule(static)
     for (int64_t b = 0; b < B; ++b) {
       if (grad_feat) {
-        for (int64_t i = 0; i < N; ++i) std::memset(grad_feat + (b * N + i) * feat_stride, 0, SC * sizeof(T));
+        for (int64_t i = 0; i < N; ++i)
+          std::memset(grad_feat + (b * N + i) * feat_stride + tail, 0, (SC - tail) * sizeof(T));
       }
       if (grad_centre) {
         for (int64_t i = 0; i < N; ++i)
           std::memcpy(grad_centre + (b * N + i) * feat_stride, grad_out + (b * N + i) * C, C * sizeof(T));
       }
-      for (int64_t i = 0; i < N; ++i) {
-        const int64_t r = b * N + i;
-        const T* d = dirs + r * K * 3;
-        const int64_t* nb = nbr + r * K;
-        const uint8_t* a = argmax + r * SC;
-        const T* g = grad_out + r * C;
-        for (int64_t s = 0; s < S; ++s) {
-          for (int64_t c = 0; c < C; ++c) {
-            const int64_t sc = s * C + c;
-            const int64_t j = a[sc];
-            const T dx = d[j * 3], dy = d[j * 3 + 1], dz = d[j * 3 + 2];
-            const T t = dx * u0[sc] + dy * u1[sc] + dz * u2[sc];
-            if (!(t > T(0))) continue;  // relu inactive: no gradient to the feature or the support
-            const T gg = g[c];
-            T w = gg;
-            if (feat) {
-              const int64_t row = b * N + nb[j];
-              w = gg * feat[row * feat_stride + sc];
-              if (grad_feat) grad_feat[row * feat_stride + sc] += gg * t;
-            }
-            gs[sc] += w * dx;
-            gs[SC + sc] += w * dy;
-            gs[2 * SC + sc] += w * dz;
-          }
-        }
-      }
+      int64_t sc = 0;
+      for (; sc + R * W <= SC; sc += R * W)
+        tile(dirs, nbr, u0, u1, u2, feat, feat_stride, b, N, K, SC, C, grad_out, argmax, grad_feat, gs, sc,
+             ftile.data(), gtile.data());
+      for (; sc + W <= SC; sc += W)
+        tile1(dirs, nbr, u0, u1, u2, feat, feat_stride, b, N, K, SC, C, grad_out, argmax, grad_feat, gs, sc,
+              ftile.data(), gtile.data());
+      backward_tail(dirs, nbr, u0, u1, u2, feat, feat_stride, b, N, K, SC, C, grad_out, argmax, grad_feat, gs, sc);
     }
   }
   for (int64_t e = 0; e < 3 * SC; ++e) {

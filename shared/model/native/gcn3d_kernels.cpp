@@ -10,6 +10,7 @@
 // the paper's sizes). Here each (b, i) row keeps its running maximum in a small buffer and only the
 // arg-max neighbour (uint8, K <= 255) is stored for the backward pass.
 #include <cstdint>
+#include <algorithm>
 #include <cstring>
 #include <limits>
 #include <vector>
@@ -66,6 +67,57 @@ inline bool any_lane(I m) {
 #endif
 }
 
+// The indices j in [from, to) with dist[j] < bound, in order, written to near; returns how many. Without a
+// branch per index: a mispredicted one per point was most of the kNN's time.
+template <typename T>
+inline int64_t pack_nearer_scalar(const T* dist, int64_t from, int64_t to, T bound, int32_t* near) {
+  int64_t n = 0;
+  for (int64_t j = from; j < to; ++j) {
+    near[n] = static_cast<int32_t>(j);
+    n += dist[j] < bound;
+  }
+  return n;
+}
+
+template <typename T>
+inline int64_t pack_nearer(const T* dist, int64_t from, int64_t to, T bound, int32_t* near) {
+  return pack_nearer_scalar(dist, from, to, bound, near);
+}
+
+#if defined(__AVX2__)
+// Eight float lanes at a time: the comparison's bit mask picks from a table the permutation that moves the
+// selected lanes' indices to the front (a left-pack); the indices are stored whole and the count advances.
+struct LeftPack {
+  uint64_t lanes[256];  // byte l: the l-th selected lane of the mask
+  LeftPack() {
+    for (int m = 0; m < 256; ++m) {
+      uint64_t v = 0;
+      int n = 0;
+      for (int l = 0; l < 8; ++l)
+        if (m >> l & 1) v |= static_cast<uint64_t>(l) << (8 * n++);
+      lanes[m] = v;
+    }
+  }
+};
+const LeftPack kLeftPack;
+
+template <>
+inline int64_t pack_nearer<float>(const float* dist, int64_t from, int64_t to, float bound, int32_t* near) {
+  int64_t n = 0;
+  int64_t j = from;
+  const __m256 b = _mm256_set1_ps(bound);
+  const __m256i step = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  for (; j + 8 <= to; j += 8) {
+    const int mask = _mm256_movemask_ps(_mm256_cmp_ps(_mm256_loadu_ps(dist + j), b, _CMP_LT_OQ));
+    const __m256i perm = _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(static_cast<int64_t>(kLeftPack.lanes[mask])));
+    const __m256i index = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(j)), step);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(near + n), _mm256_permutevar8x32_epi32(index, perm));
+    n += __builtin_popcount(mask);
+  }
+  return n + pack_nearer_scalar(dist, j, to, bound, near + n);
+}
+#endif
+
 // No fused multiply-add in the distances: d = (dx*dx + dy*dy) + dz*dz rounded after every operation is what
 // plain tensor ops compute (torch's kernels, an exported ONNX graph), so every implementation finds the same
 // neighbours, ties included. The aggregation below keeps -march=native's FMAs.
@@ -76,9 +128,12 @@ void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, i
               int64_t* out, int threads) {
   // Squared distances from explicit differences (not |a|^2 + |b|^2 - 2ab): the same pair always gets the
   // same bits whichever level or batch it is computed in, so neighbour sets are reproducible.
-  // W distances at a time from the reference points laid out by coordinate (x..., y..., z... per sample);
-  // a lane enters the sorted list only if it beats the current K-th, lanes in index order, so the result is
-  // that of one distance at a time: on ties the lower index, seen first, stays.
+  // The result is that of a bounded insertion sort over the distances in index order (strictly smaller
+  // enters, so on ties the lower index, seen first, stays), computed in three passes: every distance, W at a
+  // time, from the reference points laid out by coordinate (x..., y..., z... per sample); the insertion sort
+  // over the first `seed` points, whose K-th distance bounds the final K-th; the insertion sort over the rest
+  // of the points nearer than that bound alone (a farther one would be refused anyway), picked without a
+  // branch. One distance at a time, the refusals' mispredicted branches were most of the time.
   using V = typename Simd<T>::V;
   constexpr int W = Simd<T>::W;
   std::vector<T> soa(static_cast<size_t>(B * Nr * 3));
@@ -86,10 +141,12 @@ void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, i
     for (int64_t j = 0; j < Nr; ++j)
       for (int a = 0; a < 3; ++a) soa[(b * 3 + a) * Nr + j] = ref[(b * Nr + j) * 3 + a];
   const T inf = std::numeric_limits<T>::infinity();
+  const int64_t seed = std::min(Nr, std::max<int64_t>(4 * K, Nr / 8));  // measured: N/4 to N/16 alike
 #pragma omp parallel num_threads(threads)
   {
-    std::vector<T> best_d(K);
+    std::vector<T> dist(Nr), best_d(K);
     std::vector<int64_t> best_i(K);
+    std::vector<int32_t> near(Nr + 8);  // room for a whole vector of indices past the last one kept
     auto insert = [&](T d, int64_t j) {
       if (!(d < best_d[K - 1])) return;
       int64_t p = K - 1;
@@ -108,21 +165,22 @@ void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, i
       const T* rx = soa.data() + b * 3 * Nr;
       const T* ry = rx + Nr;
       const T* rz = ry + Nr;
+      int64_t j = 0;
+      for (; j + W <= Nr; j += W) {
+        const V dx = load<V>(rx + j) - qx, dy = load<V>(ry + j) - qy, dz = load<V>(rz + j) - qz;
+        store(dist.data() + j, dx * dx + dy * dy + dz * dz);
+      }
+      for (; j < Nr; ++j) {
+        const T dx = rx[j] - qx, dy = ry[j] - qy, dz = rz[j] - qz;
+        dist[j] = dx * dx + dy * dy + dz * dz;
+      }
+      if (exclude_self) dist[i] = inf;  // never its own neighbour: refused like any infinite distance
       std::fill(best_d.begin(), best_d.end(), inf);
       std::fill(best_i.begin(), best_i.end(), int64_t(-1));
-      int64_t j0 = 0;
-      for (; j0 + W <= Nr; j0 += W) {
-        const V dx = load<V>(rx + j0) - qx, dy = load<V>(ry + j0) - qy, dz = load<V>(rz + j0) - qz;
-        V d = dx * dx + dy * dy + dz * dz;
-        if (exclude_self && i >= j0 && i < j0 + W) d[i - j0] = inf;  // never its own neighbour
-        if (!any_lane(d < best_d[K - 1])) continue;
-        for (int l = 0; l < W; ++l) insert(d[l], j0 + l);
-      }
-      for (int64_t j = j0; j < Nr; ++j) {
-        if (exclude_self && j == i) continue;
-        const T dx = rx[j] - qx, dy = ry[j] - qy, dz = rz[j] - qz;
-        insert(dx * dx + dy * dy + dz * dz, j);
-      }
+      for (j = 0; j < seed; ++j) insert(dist[j], j);
+      const T bound = best_d[K - 1];
+      const int64_t n = pack_nearer(dist.data(), seed, Nr, bound, near.data());
+      for (int64_t c = 0; c < n; ++c) insert(dist[near[c]], near[c]);
       std::memcpy(out + r * K, best_i.data(), K * sizeof(int64_t));
     }
   }

@@ -14,6 +14,7 @@ block of N/16 points costs N/16 rows of matmul instead of N. The reference path 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 import torch.nn as nn
@@ -21,6 +22,7 @@ import torch.nn as nn
 from fsnet.shared.model.config import EncoderConfig
 from fsnet.shared.model.gcn3d import GraphConv, Impl, PointHierarchy, SurfaceConv, pool_features
 from fsnet.shared.model.gcn_ops import gather_points, gather_points_reference
+from fsnet.shared.model.reductions import max_over
 
 
 @dataclass
@@ -60,6 +62,21 @@ class PointFeatures:
         parts.append(self.onehot[:, None, :].expand(-1, M, -1))
         return torch.cat(parts, dim=-1)
 
+    @cached_property
+    def blocks(self) -> list[tuple[int, torch.Tensor]]:
+        """The maps in column order with adjacent ones at one resolution concatenated, once per forward:
+        (resolution, (B, N_r, width)) pairs, what :func:`first_layer` multiplies block by block."""
+        blocks = []
+        m = 0
+        while m < len(self.maps):
+            res = self.resolution[m]
+            group = [self.maps[m]]
+            while m + len(group) < len(self.maps) and self.resolution[m + len(group)] == res:
+                group.append(self.maps[m + len(group)])
+            blocks.append((res, group[0] if len(group) == 1 else torch.cat(group, dim=-1)))
+            m += len(group)
+        return blocks
+
     def map_at(self, m: int, index: torch.Tensor | None) -> torch.Tensor:
         """Map ``m`` at original points ``index`` (B, M) -> (B, M, C_m)."""
         rows = self.rows(self.resolution[m], index)
@@ -92,28 +109,19 @@ def first_layer(linear: nn.Linear, features: PointFeatures, index: torch.Tensor 
     M = features.maps[0].shape[1] if index is None else index.shape[1]
     out = None
     start = 0
-    m = 0
-    while m < len(features.maps):
-        # Maps at the same resolution are adjacent in the input: one matmul for the block.
-        res = features.resolution[m]
-        group = [features.maps[m]]
-        while m + len(group) < len(features.maps) and features.resolution[m + len(group)] == res:
-            group.append(features.maps[m + len(group)])
-        width = sum(g.shape[-1] for g in group)
+    for res, x in features.blocks:
+        width = x.shape[-1]
         w = weight[:, start:start + width].t()
         rows = features.rows(res, index)
-        n_res = group[0].shape[1]
-        if rows is not None and n_res < M:
+        if rows is not None and x.shape[1] < M:
             # Coarse: multiply the few coarse rows, then copy the results out.
-            x = group[0] if len(group) == 1 else torch.cat(group, dim=-1)
             term = gather_points(x @ w, rows)
         else:
-            x = [g if rows is None else gather_points(g, rows) for g in group]
-            term = (x[0] if len(x) == 1 else torch.cat(x, dim=-1)) @ w
-        out = term if out is None else out + term
+            term = (x if rows is None else gather_points(x, rows)) @ w
+        # Every term is a new tensor that no backward reads: summed in place, without a pass per sum.
+        out = term if out is None else out.add_(term)
         start += width
-        m += len(group)
-    return out + out_sample[:, None, :]
+    return out.add_(out_sample[:, None, :])
 
 
 class GCN3DEncoder(nn.Module):
@@ -136,13 +144,13 @@ class GCN3DEncoder(nn.Module):
     @staticmethod
     def _bn_relu(bn: nn.BatchNorm1d, x: torch.Tensor) -> torch.Tensor:
         B, N, C = x.shape
-        return torch.relu(bn(x.reshape(B * N, C))).view(B, N, C)
+        return bn(x.reshape(B * N, C)).relu_().view(B, N, C)
 
     def forward(self, hierarchy: PointHierarchy, onehot: torch.Tensor, impl: Impl) -> PointFeatures:
         l0, l1, l2 = hierarchy.levels
         be = hierarchy.backend
         p, with_self = self.config.pool_neighbours, self.config.pool_includes_self
-        f0 = torch.relu(self.surface(l0, be, impl))
+        f0 = self.surface(l0, be, impl).relu_()
         f1 = self._bn_relu(self.bn1, self.conv1(l0, f0, be, impl))
         pooled1 = pool_features(f1, l0, hierarchy.kept[0], p, with_self, be, impl)
         f2 = self._bn_relu(self.bn2, self.conv2(l1, pooled1, be, impl))
@@ -150,7 +158,7 @@ class GCN3DEncoder(nn.Module):
         pooled2 = pool_features(f3, l1, hierarchy.kept[1], p, with_self, be, impl)
         f4 = self.conv4(l2, pooled2, be, impl)
         return PointFeatures(maps=[f0, f1, f2, f3, f4], resolution=[0, 0, 1, 1, 2], up=hierarchy.up,
-                             onehot=onehot, global_feature=f4.max(dim=1).values)
+                             onehot=onehot, global_feature=max_over(f4, 1))
 
 
 class PointNetEncoder(nn.Module):
@@ -180,4 +188,4 @@ class PointNetEncoder(nn.Module):
                 h = torch.relu(self.norms[i](h))
             maps.append(h.view(B, N, -1))
         return PointFeatures(maps=maps, resolution=[0] * len(maps), up=[None], onehot=onehot,
-                             global_feature=maps[-1].max(dim=1).values)
+                             global_feature=max_over(maps[-1], 1))

@@ -30,6 +30,7 @@ from fsnet.shared.model.gcn3d import Impl, build_hierarchy
 from fsnet.shared.model.gcn_ops import Backend, default_backend, gather_points
 from fsnet.shared.model.heads import ReconstructionHead, ResidualPointNet, RotationHead, SegmentationHead
 from fsnet.shared.model.losses import LossTerms, fsnet_loss
+from fsnet.shared.model.reductions import max_over
 from fsnet.shared.model.representations import RotationRepresentation, make_representation
 from fsnet.shared.model.selection import select_object_points
 
@@ -143,7 +144,7 @@ class FSNet(nn.Module):
                                          draws.select)
         index = selection.index
 
-        object_global = features.map_at(len(features.maps) - 1, index).max(dim=1).values
+        object_global = max_over(features.map_at(len(features.maps) - 1, index), 1)
         reconstruction = self.reconstruction_head(features, index, object_global, self.impl) * unit
         rotation_raw = self.rotation_head(features, index, self.impl)
         if self.residual_head is not None:

@@ -35,6 +35,7 @@ from fsnet.shared.model.gcn_ops import (
     neighbour_directions,
 )
 from fsnet.shared.model.ranking import stable_argsort
+from fsnet.shared.model.reductions import max_over
 
 Impl = Literal["fast", "reference"]
 
@@ -177,4 +178,4 @@ def pool_features(features: torch.Tensor, level: GraphLevel, kept: torch.Tensor,
         pooled = gather_points_reference(features, window).max(dim=2).values
         return gather_points_reference(pooled, kept)
     window = window.gather(1, kept.unsqueeze(-1).expand(-1, -1, window.shape[-1]))
-    return gather_points(features, window).max(dim=2).values
+    return max_over(gather_points(features, window), 2)

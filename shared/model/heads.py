@@ -17,6 +17,7 @@ import torch.nn as nn
 
 from fsnet.shared.model.encoder import PointFeatures, first_layer
 from fsnet.shared.model.gcn3d import Impl
+from fsnet.shared.model.reductions import max_over
 
 
 def _mlp(widths: Sequence[int], batch_norm: bool, norm_last: bool, relu_last: bool) -> nn.ModuleList:
@@ -28,7 +29,7 @@ def _mlp(widths: Sequence[int], batch_norm: bool, norm_last: bool, relu_last: bo
         if batch_norm and (norm_last or not last):
             layers.append(nn.BatchNorm1d(b))
         if relu_last or not last:
-            layers.append(nn.ReLU())
+            layers.append(nn.ReLU(inplace=True))  # on a Linear's or a BatchNorm's output, which no backward reads
     return layers
 
 
@@ -63,7 +64,7 @@ class PointMLP(nn.Module):
         if self.first_bn is not None:
             h = self.first_bn(h.reshape(B * M, C)).view(B, M, C)
         if self.first_relu:
-            h = torch.relu(h)
+            h = h.relu_()
         return _apply_pointwise(self.rest, h)
 
 
@@ -107,7 +108,7 @@ class VectorDecoder(nn.Module):
         self.out = nn.Linear(global_widths[-1] if global_widths else point_widths[-1], out_channels)
 
     def forward(self, features: PointFeatures, index: torch.Tensor, impl: Impl) -> torch.Tensor:
-        g = self.points(features, index, [], impl).max(dim=1).values
+        g = max_over(self.points(features, index, [], impl), 1)
         for layer in self.global_mlp:
             g = layer(g)
         return self.out(self.dropout(g))
@@ -145,7 +146,7 @@ class ResidualPointNet(nn.Module):
 
     def forward(self, points: torch.Tensor, onehot: torch.Tensor) -> torch.Tensor:
         h = _apply_pointwise(self.points, points)
-        g = torch.cat([h.max(dim=1).values, onehot], dim=-1)
+        g = torch.cat([max_over(h, 1), onehot], dim=-1)
         for layer in self.global_mlp:
             g = layer(g)
         return self.out(self.dropout(g))

@@ -60,6 +60,7 @@ CM_THRESHOLDS = np.array([*(i / 2 for i in range(21)), 100.0])
 #: The IoU at which step 1's matches gate the comparable pose matching (``iou_pose_thres``).
 POSE_IOU_THRESHOLD = 0.1
 IOU_KINDS = ("legacy", "exact")
+POSE_SHAPE = (len(DEG_THRESHOLDS), len(CM_THRESHOLDS))
 #: The table's operating points: IoU thresholds and (degrees, centimetres) pairs.
 IOU_POINTS: dict[str, float] = {"iou25": 0.25, "iou50": 0.50, "iou75": 0.75}
 POSE_POINTS: dict[str, tuple[float, float]] = {
@@ -206,9 +207,21 @@ def _pair_errors(preds: Sequence[PredictedObject], gts: Sequence[GroundTruthObje
     return out
 
 
+def _packed(matched: np.ndarray) -> np.ndarray:
+    """(..., P) bool -> (P, ceil(T / 8)) uint8, T the product of the threshold axes: 1 bit per match kept."""
+    return np.packbits(matched.reshape(int(np.prod(matched.shape[:-1])), matched.shape[-1]).T, axis=1)
+
+
+def _unpacked(rows: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
+    """The inverse of :func:`_packed` over several images: (*shape, sum of their P) bool."""
+    bits = np.unpackbits(np.concatenate(rows, axis=0), axis=1, count=int(np.prod(shape))).astype(bool)
+    return bits.T.reshape(*shape, len(bits))
+
+
 @dataclass
 class _Category:
-    """What the data set's images gave one category: per-prediction matches, scores and ground-truth counts."""
+    """What the data set's images gave one category: per-prediction matches (bit-packed: a few hundred bytes per
+    prediction, so the record stays small on a REAL275-sized set), scores and ground-truth counts."""
 
     n_gt: int = 0
     scores: list[np.ndarray] = field(default_factory=list)
@@ -218,7 +231,7 @@ class _Category:
     pose_n_gt: dict[str, int] = field(default_factory=dict)
 
     def add_pose(self, variant: str, matched: np.ndarray, scores: np.ndarray, n_gt: int) -> None:
-        self.pose.setdefault(variant, []).append(matched)
+        self.pose.setdefault(variant, []).append(_packed(matched))
         self.pose_scores.setdefault(variant, []).append(scores)
         self.pose_n_gt[variant] = self.pose_n_gt.get(variant, 0) + n_gt
 
@@ -262,7 +275,7 @@ class NocsProtocol:
         gate = int(np.flatnonzero(np.isclose(IOU_THRESHOLDS, POSE_IOU_THRESHOLD))[0])
         for kind in IOU_KINDS:
             pred_matched, gt_matched = iou_matches(errors[kind])
-            record.iou[kind].append(pred_matched)
+            record.iou[kind].append(_packed(pred_matched))
             keep_p, keep_g = pred_matched[gate], gt_matched[gate]
             kept = np.ix_(keep_p, keep_g)
             matched = pose_matches(errors["rot_deg"][kept], errors["trans_cm"][kept])
@@ -277,14 +290,14 @@ class NocsProtocol:
             if record is None or record.n_gt == 0:
                 continue
             scores = np.concatenate(record.scores)
-            iou_ap = {kind: average_precision(np.concatenate(record.iou[kind], axis=-1), scores, record.n_gt)
+            iou_ap = {kind: average_precision(_unpacked(record.iou[kind], IOU_THRESHOLDS.shape), scores, record.n_gt)
                       for kind in IOU_KINDS}
             pose_ap = {}
             for variant in POSE_VARIANTS:
                 n_gt = record.pose_n_gt[variant]
-                pose_ap[variant] = (average_precision(np.concatenate(record.pose[variant], axis=-1),
+                pose_ap[variant] = (average_precision(_unpacked(record.pose[variant], POSE_SHAPE),
                                                       np.concatenate(record.pose_scores[variant]), n_gt)
-                                    if n_gt else np.zeros((len(DEG_THRESHOLDS), len(CM_THRESHOLDS))))
+                                    if n_gt else np.zeros(POSE_SHAPE))
             per_category[category] = _block(iou_ap, pose_ap, record, int(sum(len(s) for s in record.scores)))
         return {
             "schema": PROTOCOL_SCHEMA,

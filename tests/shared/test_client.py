@@ -119,7 +119,7 @@ def test_the_json_body_is_an_estimate_request_with_the_callers_values():
     request = sent_json(recorder)
     assert request.intrinsics == INTR and request.camera_id == "left" and request.stamp_ns == 7
     assert request.depth.scale_m == 0.0005 and request.rgb is not None
-    assert [d.model_dump() for d in request.detections] == [{**BOX, "score": 1.0}]
+    assert [d.model_dump() for d in request.detections] == [{**BOX, "score": 1.0, "mask": None}]
     assert (request.min_score, request.max_objects) == (EstimateMeta.model_fields["min_score"].default,
                                                         EstimateMeta.model_fields["max_objects"].default)
 

@@ -123,8 +123,12 @@ def squared_distances(query: torch.Tensor, ref: torch.Tensor, exclude_self: bool
 
 
 def knn_torch(query: torch.Tensor, ref: torch.Tensor, k: int, exclude_self: bool) -> torch.Tensor:
-    """The torch kernel of :func:`knn_indices`: a stable sort keeps the lower index among equal distances."""
-    return squared_distances(query, ref, exclude_self).argsort(dim=-1, stable=True)[..., :k].contiguous()
+    """The torch kernel of :func:`knn_indices`: a stable sort keeps the lower index among equal distances (for one
+    neighbour ``argmin``, which returns the first minimum, without the sort)."""
+    d = squared_distances(query, ref, exclude_self)
+    if k == 1:
+        return d.argmin(dim=-1, keepdim=True)
+    return d.argsort(dim=-1, stable=True)[..., :k].contiguous()
 
 
 @torch.library.custom_op("fsnet::knn", mutates_args=())

@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 
 from fsnet.shared.model.config import FSNetConfig
+from fsnet.shared.model.gcn_ops import default_backend, gather_points, knn_indices
 from fsnet.shared.model.representations import RotationRepresentation
 
 if TYPE_CHECKING:
@@ -39,12 +40,20 @@ def chamfer_distance(pred: torch.Tensor, target: torch.Tensor, target_mask: torc
         target_mask: (B, N) bool.
     Returns:
         (B,) distances (0 where a sample has no target point) and (B,) bool: the sample had one.
+
+    The nearest points are found without a gradient by the 3DGC kNN (no (B, M, N) tensor: at the paper's
+    training batch that was 67 MB per tensor and about a tenth of a step); the distances to them are then
+    computed again, differentiably, from the points.
     """
-    d = torch.cdist(pred, target, compute_mode="donot_use_mm_for_euclid_dist").square()  # (B, M, N)
     valid = target_mask.bool()
-    big = torch.finfo(d.dtype).max
-    pred_to_target = d.masked_fill(~valid[:, None, :], big).min(dim=2).values.mean(dim=1)
-    target_to_pred = d.min(dim=1).values
+    backend = default_backend(pred.device)
+    with torch.no_grad():
+        # Masked-out targets at infinity are never the nearest; a sample without any gets index 0 (and no loss).
+        hidden = target.masked_fill(~valid[..., None], float("inf"))
+        nearest_target = knn_indices(pred, hidden, 1, exclude_self=False, backend=backend)[..., 0].clamp_min(0)
+        nearest_pred = knn_indices(target, pred, 1, exclude_self=False, backend=backend)[..., 0]
+    pred_to_target = (pred - gather_points(target, nearest_target)).square().sum(dim=-1).mean(dim=1)
+    target_to_pred = (gather_points(pred, nearest_pred) - target).square().sum(dim=-1)
     n = valid.sum(dim=1)
     target_to_pred = (target_to_pred * valid).sum(dim=1) / n.clamp_min(1)
     has = n > 0

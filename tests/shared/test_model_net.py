@@ -147,12 +147,19 @@ def test_chamfer_distance_against_brute_force():
     target = torch.randn(2, 9, 3, generator=g, dtype=torch.float64)
     mask = torch.ones(2, 9, dtype=torch.bool)
     mask[1, 4:] = False
+    pred.requires_grad_()
     dist, has = chamfer_distance(pred, target, mask)
+    brute = []
     for b in range(2):
         t = target[b][mask[b]]
         d = ((pred[b][:, None] - t[None]) ** 2).sum(-1)
-        assert_close(dist[b], d.min(1).values.mean() + d.min(0).values.mean(), atol=1e-12)
+        brute.append(d.min(1).values.mean() + d.min(0).values.mean())
+        assert_close(dist[b].detach(), brute[b].detach(), atol=1e-12)
     assert has.all()
+    weight = torch.tensor([0.3, 1.7], dtype=torch.float64)
+    (grad,) = torch.autograd.grad((dist * weight).sum(), pred)
+    (grad_brute,) = torch.autograd.grad((torch.stack(brute) * weight).sum(), pred)
+    assert_close(grad, grad_brute, atol=1e-12, what="d/dpred")
     empty, has = chamfer_distance(pred, target, torch.zeros(2, 9, dtype=torch.bool))
     assert (empty == 0).all() and not has.any()
 

@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <cstring>
 #include <limits>
+#include <type_traits>
 #include <vector>
 #include <omp.h>
 #if defined(__AVX__)
@@ -123,17 +124,88 @@ inline int64_t pack_nearer<float>(const float* dist, int64_t from, int64_t to, f
 // neighbours, ties included. The aggregation below keeps -march=native's FMAs.
 #pragma GCC push_options
 #pragma GCC optimize("fp-contract=off")
+// The K nearest points so far, nearest first, as a bounded insertion sort: a strictly smaller distance enters,
+// so among equal distances the point seen first stays.
 template <typename T>
-void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, int64_t K, int exclude_self,
+struct SortedList {
+  int64_t K;
+  std::vector<T> d;
+  std::vector<int64_t> index;
+  explicit SortedList(int64_t k) : K(k), d(k), index(k) {}
+  void reset() {
+    std::fill(d.begin(), d.end(), std::numeric_limits<T>::infinity());
+    std::fill(index.begin(), index.end(), int64_t(-1));
+  }
+  T bound() const { return d[K - 1]; }
+  void insert(T v, int64_t j) {
+    if (!(v < d[K - 1])) return;
+    int64_t p = K - 1;
+    while (p > 0 && v < d[p - 1]) {
+      d[p] = d[p - 1];
+      index[p] = index[p - 1];
+      --p;
+    }
+    d[p] = v;
+    index[p] = j;
+  }
+  void write(int64_t* out) const { std::memcpy(out, index.data(), K * sizeof(int64_t)); }
+};
+
+#if defined(__AVX2__)
+// The same list for float distances and K <= 16, in two registers of distances and two of indices (an index
+// travels as the bits of a float lane): an insertion compares all 16 entries with the new distance at once,
+// and every entry greater takes its left neighbour, or the new one if it is the first greater. No branch at
+// all (the scalar list's mispredictions were most of its time): a distance not below the K-th changes only
+// entries past K, the list's overflow, which is never written out and stays sorted and not below the K-th,
+// so the masks stay a suffix; NaN and infinity change nothing.
+struct SortedList16 {
+  int64_t K;
+  __m256i kth_lane;
+  __m256 d0, d1, i0, i1;
+  explicit SortedList16(int64_t k) : K(k), kth_lane(_mm256_set1_epi32(static_cast<int>((k - 1) % 8))) {}
+  void reset() {
+    d0 = d1 = _mm256_set1_ps(std::numeric_limits<float>::infinity());
+    i0 = i1 = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+  }
+  float bound() const { return _mm256_cvtss_f32(_mm256_permutevar8x32_ps(K <= 8 ? d0 : d1, kth_lane)); }
+  // Lane l of the pair (a0, a1) moved to lane l + 1; lane 0 of the first register takes `first`.
+  static void shift_right(__m256 a0, __m256 a1, __m256 first, __m256& s0, __m256& s1) {
+    const __m256i right = _mm256_setr_epi32(0, 0, 1, 2, 3, 4, 5, 6);
+    s0 = _mm256_blend_ps(_mm256_permutevar8x32_ps(a0, right), first, 1);
+    s1 = _mm256_blend_ps(_mm256_permutevar8x32_ps(a1, right), _mm256_permutevar8x32_ps(a0, _mm256_set1_epi32(7)), 1);
+  }
+  void insert(float v, int64_t j) {
+    const __m256 dv = _mm256_set1_ps(v);
+    const __m256 jv = _mm256_castsi256_ps(_mm256_set1_epi32(static_cast<int32_t>(j)));
+    const __m256 g0 = _mm256_cmp_ps(d0, dv, _CMP_GT_OQ), g1 = _mm256_cmp_ps(d1, dv, _CMP_GT_OQ);
+    __m256 p0, p1, s0, s1, t0, t1;
+    shift_right(g0, g1, _mm256_setzero_ps(), p0, p1);  // whether the entry to the left is greater too
+    shift_right(d0, d1, dv, s0, s1);
+    shift_right(i0, i1, jv, t0, t1);
+    d0 = _mm256_blendv_ps(d0, _mm256_blendv_ps(dv, s0, p0), g0);
+    d1 = _mm256_blendv_ps(d1, _mm256_blendv_ps(dv, s1, p1), g1);
+    i0 = _mm256_blendv_ps(i0, _mm256_blendv_ps(jv, t0, p0), g0);
+    i1 = _mm256_blendv_ps(i1, _mm256_blendv_ps(jv, t1, p1), g1);
+  }
+  void write(int64_t* out) const {
+    int32_t index[16];
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(index), _mm256_castps_si256(i0));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(index + 8), _mm256_castps_si256(i1));
+    for (int64_t k = 0; k < K; ++k) out[k] = index[k];
+  }
+};
+#endif
+
+// Squared distances from explicit differences (not |a|^2 + |b|^2 - 2ab): the same pair always gets the
+// same bits whichever level or batch it is computed in, so neighbour sets are reproducible.
+// The result is that of the insertion sort over the distances in index order, computed in three passes:
+// every distance, W at a time, from the reference points laid out by coordinate (x..., y..., z... per
+// sample); the sort over the first `seed` points, whose K-th distance bounds the final K-th; the sort over
+// the rest of the points nearer than that bound alone (a farther one would be refused anyway), picked
+// without a branch. One distance at a time, the refusals' mispredicted branches were most of the time.
+template <typename T, typename List>
+void knn_rows(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, int64_t K, int exclude_self,
               int64_t* out, int threads) {
-  // Squared distances from explicit differences (not |a|^2 + |b|^2 - 2ab): the same pair always gets the
-  // same bits whichever level or batch it is computed in, so neighbour sets are reproducible.
-  // The result is that of a bounded insertion sort over the distances in index order (strictly smaller
-  // enters, so on ties the lower index, seen first, stays), computed in three passes: every distance, W at a
-  // time, from the reference points laid out by coordinate (x..., y..., z... per sample); the insertion sort
-  // over the first `seed` points, whose K-th distance bounds the final K-th; the insertion sort over the rest
-  // of the points nearer than that bound alone (a farther one would be refused anyway), picked without a
-  // branch. One distance at a time, the refusals' mispredicted branches were most of the time.
   using V = typename Simd<T>::V;
   constexpr int W = Simd<T>::W;
   std::vector<T> soa(static_cast<size_t>(B * Nr * 3));
@@ -144,20 +216,9 @@ void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, i
   const int64_t seed = std::min(Nr, std::max<int64_t>(4 * K, Nr / 8));  // measured: N/4 to N/16 alike
 #pragma omp parallel num_threads(threads)
   {
-    std::vector<T> dist(Nr), best_d(K);
-    std::vector<int64_t> best_i(K);
+    std::vector<T> dist(Nr);
     std::vector<int32_t> near(Nr + 8);  // room for a whole vector of indices past the last one kept
-    auto insert = [&](T d, int64_t j) {
-      if (!(d < best_d[K - 1])) return;
-      int64_t p = K - 1;
-      while (p > 0 && d < best_d[p - 1]) {
-        best_d[p] = best_d[p - 1];
-        best_i[p] = best_i[p - 1];
-        --p;
-      }
-      best_d[p] = d;
-      best_i[p] = j;
-    };
+    List best(K);
 #pragma omp for schedule(static)
     for (int64_t r = 0; r < B * Nq; ++r) {
       const int64_t b = r / Nq, i = r % Nq;
@@ -175,15 +236,24 @@ void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, i
         dist[j] = dx * dx + dy * dy + dz * dz;
       }
       if (exclude_self) dist[i] = inf;  // never its own neighbour: refused like any infinite distance
-      std::fill(best_d.begin(), best_d.end(), inf);
-      std::fill(best_i.begin(), best_i.end(), int64_t(-1));
-      for (j = 0; j < seed; ++j) insert(dist[j], j);
-      const T bound = best_d[K - 1];
-      const int64_t n = pack_nearer(dist.data(), seed, Nr, bound, near.data());
-      for (int64_t c = 0; c < n; ++c) insert(dist[near[c]], near[c]);
-      std::memcpy(out + r * K, best_i.data(), K * sizeof(int64_t));
+      best.reset();
+      for (j = 0; j < seed; ++j) best.insert(dist[j], j);
+      const int64_t n = pack_nearer(dist.data(), seed, Nr, best.bound(), near.data());
+      for (int64_t c = 0; c < n; ++c) best.insert(dist[near[c]], near[c]);
+      best.write(out + r * K);
     }
   }
+}
+
+template <typename T>
+void knn_impl(const T* query, const T* ref, int64_t B, int64_t Nq, int64_t Nr, int64_t K, int exclude_self,
+              int64_t* out, int threads) {
+#if defined(__AVX2__)
+  if constexpr (std::is_same_v<T, float>) {
+    if (K <= 16) return knn_rows<T, SortedList16>(query, ref, B, Nq, Nr, K, exclude_self, out, threads);
+  }
+#endif
+  knn_rows<T, SortedList<T>>(query, ref, B, Nq, Nr, K, exclude_self, out, threads);
 }
 
 #pragma GCC pop_options

@@ -258,11 +258,9 @@ def bench_model(
     torch_threads: Annotated[int, typer.Option(min=1, help="torch intra-op threads (1: steady on a shared CPU)")] = 1,
     onnxruntime: Annotated[bool, typer.Option(help="also time the model exported to ONNX under ONNX Runtime at the "
                                               "serving batches (CPU; the export extra)")] = False,
-    retain_memory: Annotated[bool, typer.Option(help="keep freed memory for reuse (glibc: no mmap per large "
-                                                "block), for the eager reference too")] = False,
     json_path: JsonOpt = None,
 ) -> None:
-    """FS-Net inference latency (batch 1, 8, 10) and training throughput (batch 32) vs an eager reference."""
+    """FS-Net inference latency (batch 1, 8) and training throughput (batch 32) vs an eager reference."""
     import torch
 
     from fsnet.tools.bench.model import run_model_bench
@@ -271,8 +269,7 @@ def bench_model(
     torch.set_num_threads(torch_threads)
 
     figures = run_model_bench(tuple(p.strip() for p in presets.split(",") if p.strip()), device=device,
-                              reference=reference, progress=typer.echo, onnxruntime=onnxruntime,
-                              retain_memory=retain_memory)
+                              reference=reference, progress=typer.echo, onnxruntime=onnxruntime)
     write_json(json_path, figures)
 
 

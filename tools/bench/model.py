@@ -3,8 +3,7 @@
 For each preset (``cpu``, ``paper``), on one device (CUDA when present, else CPU), with synthetic
 crops of the preset's point count (shared/model/synthetic.py):
 
-- ``P_infer_ms_b1`` / ``P_infer_ms_b8`` / ``P_infer_ms_b10``: eval-mode forward, milliseconds per object at
-  batch 1, 8 and 10 (``fsnet serve``'s network batch for five objects at its default two draws);
+- ``P_infer_ms_b1`` / ``P_infer_ms_b8``: eval-mode forward, milliseconds per object at batch 1 and 8;
 - ``P_train_samples_per_s``: one training step (forward with the ground-truth mask, loss, backward,
   Adam step) at batch 32, fast path;
 - ``P_reference_train_samples_per_s``: the same step with the eager reference (every 3DGC
@@ -16,9 +15,7 @@ crops of the preset's point count (shared/model/synthetic.py):
   (shared/export) and run by ONNX Runtime with as many threads as torch, post-processing included, and
   ``P_onnxruntime_torch_ms_bB`` eager torch timed in the same loop (the two alternate, so a busy
   neighbour slows both alike), milliseconds per object at the batches of :data:`SERVING_BATCHES`;
-  ``P_onnxruntime_speedup_bB`` is torch's time over ONNX Runtime's;
-- ``retained_memory``: 1 when the run kept freed memory for reuse (``retain_memory``,
-  shared/model/memory.py), for the fast path and the reference alike; 0 with the C library's defaults.
+  ``P_onnxruntime_speedup_bB`` is torch's time over ONNX Runtime's.
 
 Times are the best of the repeats (the machine's capacity; on a shared machine the median mostly
 measures the neighbours). The benchmark prints nothing itself; ``progress`` receives one line per
@@ -35,15 +32,12 @@ from pathlib import Path
 import torch
 
 from fsnet.shared.model import FSNet, preset_config
-from fsnet.shared.model.memory import retain_freed_memory
 from fsnet.shared.model.synthetic import synthetic_batch
 
 PRESETS = ("cpu", "paper")
 #: Network batches of ``fsnet serve`` at its default two draws per object (one and five objects) and the
 #: benchmark's own batches 1 and 8.
 SERVING_BATCHES = (1, 2, 8, 10)
-#: The eval batches timed for every preset.
-INFER_BATCHES = (1, 8, 10)
 
 
 def _sync(device: torch.device) -> None:
@@ -154,7 +148,7 @@ def bench_preset(name: str, device: torch.device, train_batch: int = 32, train_s
     figures: dict[str, float] = {}
 
     model.eval()
-    for b in INFER_BATCHES:
+    for b in (1, 8):
         batch = _to(synthetic_batch(config.n_points, b, seed=b), device)
         with torch.inference_mode():
             s = _best_seconds(lambda batch=batch: model(batch["points"], batch["category"]),
@@ -193,8 +187,7 @@ def bench_preset(name: str, device: torch.device, train_batch: int = 32, train_s
 def run_model_bench(presets: tuple[str, ...] = PRESETS, device: str | torch.device | None = None,
                     train_batch: int = 32, train_steps: int = 3, reference_steps: int = 2,
                     infer_repeats: int = 20, reference: bool = True,
-                    progress: Callable[[str], None] | None = None, onnxruntime: bool = False,
-                    retain_memory: bool = False) -> dict[str, float]:
+                    progress: Callable[[str], None] | None = None, onnxruntime: bool = False) -> dict[str, float]:
     """Run the model benchmark; returns the ``--json`` figures (see the module docstring).
 
     Args:
@@ -206,12 +199,10 @@ def run_model_bench(presets: tuple[str, ...] = PRESETS, device: str | torch.devi
         reference: also time the eager reference (slow: tens of seconds a step for ``paper`` on a CPU).
         progress: called with one line of text per measurement.
         onnxruntime: also time the model exported to ONNX under ONNX Runtime (CPU; needs the export extra).
-        retain_memory: first make this process keep freed memory for reuse (:func:`retain_freed_memory`, for
-            the rest of the process's life).
     """
     dev = torch.device(device) if device is not None else torch.device("cuda" if torch.cuda.is_available()
                                                                         else "cpu")
-    figures: dict[str, float] = {"retained_memory": float(retain_memory and retain_freed_memory())}
+    figures: dict[str, float] = {}
     for name in presets:
         figures.update(bench_preset(name, dev, train_batch, train_steps, reference_steps, infer_repeats,
                                     reference, progress, onnxruntime))

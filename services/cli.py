@@ -260,7 +260,7 @@ def bench_model(
                                               "serving batches (CPU; the export extra)")] = False,
     json_path: JsonOpt = None,
 ) -> None:
-    """FS-Net inference latency (batch 1, 8) and training throughput (batch 32) vs an eager reference."""
+    """FS-Net inference latency (batch 1, 8, 10) and training throughput (batch 32) vs an eager reference."""
     import torch
 
     from fsnet.tools.bench.model import run_model_bench

@@ -19,13 +19,13 @@ def test_model_bench_reports_every_key():
                                   infer_repeats=1, progress=lines.append)
     finally:
         torch.set_num_threads(threads)
-    for key in ("infer_ms_b1", "infer_ms_b8", "train_samples_per_s", "reference_train_samples_per_s",
+    for key in ("infer_ms_b1", "infer_ms_b8", "infer_ms_b10", "train_samples_per_s", "reference_train_samples_per_s",
                 "train_speedup", "peak_mem_mb"):
         value = figures[f"cpu_{key}"]
         assert math.isfinite(value) and value > 0, key
     assert math.isclose(figures["cpu_train_speedup"],
                         figures["cpu_train_samples_per_s"] / figures["cpu_reference_train_samples_per_s"])
-    assert len(lines) == 4 and all(line.startswith("cpu: ") for line in lines)
+    assert len(lines) == 5 and all(line.startswith("cpu: ") for line in lines)
 
 
 @pytest.mark.slow

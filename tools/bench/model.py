@@ -3,7 +3,8 @@
 For each preset (``cpu``, ``paper``), on one device (CUDA when present, else CPU), with synthetic
 crops of the preset's point count (shared/model/synthetic.py):
 
-- ``P_infer_ms_b1`` / ``P_infer_ms_b8``: eval-mode forward, milliseconds per object at batch 1 and 8;
+- ``P_infer_ms_b1`` / ``P_infer_ms_b8`` / ``P_infer_ms_b10``: eval-mode forward, milliseconds per object at
+  batch 1, 8 and 10 (``fsnet serve``'s network batch for five objects at its default two draws);
 - ``P_train_samples_per_s``: one training step (forward with the ground-truth mask, loss, backward,
   Adam step) at batch 32, fast path;
 - ``P_reference_train_samples_per_s``: the same step with the eager reference (every 3DGC
@@ -38,6 +39,8 @@ PRESETS = ("cpu", "paper")
 #: Network batches of ``fsnet serve`` at its default two draws per object (one and five objects) and the
 #: benchmark's own batches 1 and 8.
 SERVING_BATCHES = (1, 2, 8, 10)
+#: The eval batches timed for every preset.
+INFER_BATCHES = (1, 8, 10)
 
 
 def _sync(device: torch.device) -> None:
@@ -148,7 +151,7 @@ def bench_preset(name: str, device: torch.device, train_batch: int = 32, train_s
     figures: dict[str, float] = {}
 
     model.eval()
-    for b in (1, 8):
+    for b in INFER_BATCHES:
         batch = _to(synthetic_batch(config.n_points, b, seed=b), device)
         with torch.inference_mode():
             s = _best_seconds(lambda batch=batch: model(batch["points"], batch["category"]),

@@ -6,8 +6,9 @@ CONVENTIONS
   ``pool_draw_0`` (B, N) and ``pool_draw_1`` (B, N // pool_rate) float32, the pooling draws; ``select_draw``
   (B, N) float32, the order of the head points (shared/model/draws.py: an exported model is as random as the
   draws it is given, and eval-mode answers give every object the draws of ``eval_seed``).
-- Outputs, in order: the fields of :class:`~fsnet.shared.model.fsnet.NetworkOutput`. The poses come from
-  them through :func:`~fsnet.shared.model.fsnet.decode_outputs`, outside the graph (shared/export/runtime.py).
+- Outputs, in order: the fields of :class:`~fsnet.shared.model.fsnet.NetworkOutput` but the
+  reconstruction, which serving never reads (the graph skips its head). The poses come from them through
+  :func:`~fsnet.shared.model.fsnet.decode_outputs`, outside the graph (shared/export/runtime.py).
 - The graph is captured in eval mode (BatchNorm running statistics, no dropout), under ``torch.no_grad``.
 """
 
@@ -25,7 +26,7 @@ from fsnet.shared.model.fsnet import FSNet, NetworkOutput
 from fsnet.shared.model.synthetic import synthetic_batch
 
 INPUT_NAMES = ("points", "category", "pool_draw_0", "pool_draw_1", "select_draw")
-OUTPUT_NAMES = tuple(f.name for f in dataclasses.fields(NetworkOutput))
+OUTPUT_NAMES = tuple(f.name for f in dataclasses.fields(NetworkOutput) if f.name != "reconstruction")
 #: The name of the dynamic first dimension, in the sidecar and in an ONNX graph.
 BATCH = "batch"
 
@@ -52,7 +53,7 @@ def graph_inputs(points: torch.Tensor, category: torch.Tensor, draws: Draws) -> 
 
 def network_output(values: Sequence[torch.Tensor]) -> NetworkOutput:
     """The graph's outputs, in :data:`OUTPUT_NAMES` order, as a :class:`NetworkOutput`."""
-    return NetworkOutput(**dict(zip(OUTPUT_NAMES, values, strict=True)))
+    return NetworkOutput(**dict(zip(OUTPUT_NAMES, values, strict=True)), reconstruction=None)
 
 
 def example_inputs(model: FSNet, batch: int = 2) -> tuple[torch.Tensor, ...]:

@@ -30,7 +30,8 @@ EXPORT_FORMATS: tuple[str, ...] = get_args(ExportFormat)
 SIDECAR = "export.json"
 MODEL_FILES: dict[str, str] = {"pt2": "model.pt2", "onnx": "model.onnx"}
 FORMAT = "fsnet-export"
-FORMAT_VERSION = 1
+#: 2: the graph no longer outputs the reconstruction (shared/export/graph.py); a v1 export is refused, re-export it.
+FORMAT_VERSION = 2
 POST_PROCESSING = ("fsnet.shared.model.fsnet.decode_outputs: rotation = the representation's decode of rotation_raw "
                    "(an SVD Procrustes fit for fvr and r6d); translation_m = centre_m + translation_residual * "
                    "length_unit_m; size_m = max(mean_size_m[category] + size_residual * length_unit_m, 0.001)")

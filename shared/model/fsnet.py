@@ -11,6 +11,9 @@ CONVENTIONS
   draws (shared/model/draws.py) that returns raw tensors (:class:`NetworkOutput`: what an exported graph
   computes, shared/export/), and :func:`decode_outputs`, the post-processing (the rotation decoded from
   its representation, by Procrustes for FVR; residuals to metres), which ONNX has no operator for (SVD).
+- The observed-point reconstruction is an auxiliary task: its head shapes the encoder's features through
+  the loss and nothing downstream reads it, so it is computed only when asked (``reconstruct``; by default
+  in training mode). Eval, serving and exported graphs skip it (0.57 of the ``paper`` object's 4.3 GFLOP).
 """
 
 from __future__ import annotations
@@ -47,7 +50,8 @@ class NetworkOutput:
     object_count: torch.Tensor  # (B,) int64: points marked object (mask used for the heads)
     fallback: torch.Tensor  # (B,) bool: too few marked, the most object-like points were used
     centre_m: torch.Tensor  # (B, 3) camera frame: mean of the segmented points
-    reconstruction: torch.Tensor  # (B, M, 3) metres, camera axes, relative to the object centre
+    reconstruction: torch.Tensor | None  # (B, M, 3) metres, camera axes, relative to the object centre; None
+    # where not asked for (see CONVENTIONS)
     rotation_raw: torch.Tensor  # (B, D) the representation's raw prediction
     translation_residual: torch.Tensor  # (B, 3) length units: translation minus centre_m
     size_residual: torch.Tensor  # (B, 3) length units: size minus the category mean size
@@ -93,8 +97,8 @@ class FSNet(nn.Module):
         return default_backend(device)
 
     def forward(self, points: torch.Tensor, category: torch.Tensor, object_mask: torch.Tensor | None = None,
-                draws: Draws | None = None) -> FSNetOutput:
-        """Predict pose, size, segmentation and reconstruction.
+                draws: Draws | None = None, reconstruct: bool | None = None) -> FSNetOutput:
+        """Predict pose, size, segmentation and (training, or asked for) reconstruction.
 
         Args:
             points: (B, N, 3) float32, metres, camera frame, not centred.
@@ -104,18 +108,20 @@ class FSNet(nn.Module):
             draws: the pooling subsets and the head points' order (shared/model/draws.py); ``None`` draws
                 them afresh in training and, in eval mode, gives every object the draws of
                 ``config.eval_seed``: an object's output then depends on nothing else in its batch.
+            reconstruct: compute ``reconstruction``; ``None`` does so in training mode only.
         """
         cfg = self.config
         B, N, _ = points.shape
         if draws is None:
             draws = (random_draws(B, N, cfg.encoder.pool_rate, points.device) if self.training else
                      averaging_draws(B, 1, cfg.eval_seed, N, cfg.encoder.pool_rate, points.device))
-        net = self.network(points, category, draws, object_mask)
+        net = self.network(points, category, draws, object_mask, self.training if reconstruct is None else reconstruct)
         return decode_outputs(self.representation, self.mean_size_m, cfg.loss.length_unit_m, net, category)
 
     def network(self, points: torch.Tensor, category: torch.Tensor, draws: Draws,
-                object_mask: torch.Tensor | None = None) -> NetworkOutput:
-        """The raw outputs: :meth:`forward` before the post-processing (shapes as there; the draws explicit)."""
+                object_mask: torch.Tensor | None = None, reconstruct: bool = False) -> NetworkOutput:
+        """The raw outputs: :meth:`forward` before the post-processing (shapes as there; the draws and
+        ``reconstruct`` explicit)."""
         cfg = self.config
         B, N, _ = points.shape
         if N // cfg.encoder.pool_rate**2 < 2 or N <= cfg.encoder.neighbours:
@@ -144,8 +150,10 @@ class FSNet(nn.Module):
                                          draws.select)
         index = selection.index
 
-        object_global = max_over(features.map_at(len(features.maps) - 1, index), 1)
-        reconstruction = self.reconstruction_head(features, index, object_global, self.impl) * unit
+        reconstruction = None
+        if reconstruct:
+            object_global = max_over(features.map_at(len(features.maps) - 1, index), 1)
+            reconstruction = self.reconstruction_head(features, index, object_global, self.impl) * unit
         rotation_raw = self.rotation_head(features, index, self.impl)
         if self.residual_head is not None:
             local = (gather_points(x, index) - selection.centre[:, None, :]) / unit

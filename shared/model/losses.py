@@ -85,6 +85,9 @@ def fsnet_loss(config: FSNetConfig, representation: RotationRepresentation, mean
     missing = [k for k in BATCH_KEYS if k not in batch]
     if missing:
         raise KeyError(f"the batch lacks {missing}; the loss needs {list(BATCH_KEYS)}")
+    if out.reconstruction is None:
+        raise ValueError("the output has no reconstruction (an eval-mode forward skips it): run the model in "
+                         "training mode or with reconstruct=True")
     lc = config.loss
     unit = lc.length_unit_m
     dtype = out.seg_logits.dtype

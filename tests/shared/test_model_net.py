@@ -29,7 +29,7 @@ def test_output_contract(batch):
     out = model(batch["points"], batch["category"])
     B, N, M = 6, 512, cfg.head_points
     assert out.seg_logits.shape == (B, N, 2)
-    assert out.reconstruction.shape == (B, M, 3) and out.object_index.shape == (B, M)
+    assert out.reconstruction is None and out.object_index.shape == (B, M)  # eval mode skips the auxiliary head
     assert out.rotation_raw.shape == (B, 12)
     assert out.rotation.shape == (B, 3, 3) and is_rotation_matrix(out.rotation.double().detach().numpy(), 1e-5)
     assert out.translation_m.shape == (B, 3) and out.size_m.shape == (B, 3)
@@ -37,7 +37,14 @@ def test_output_contract(batch):
     assert (out.size_m > 0).all()
     for field in dataclasses.fields(out):
         value = getattr(out, field.name)
-        assert value.device == batch["points"].device
+        assert value is None or value.device == batch["points"].device
+    asked = model(batch["points"], batch["category"], reconstruct=True)
+    assert asked.reconstruction.shape == (B, M, 3)
+    for field in dataclasses.fields(out):  # the head only adds its output: everything else is the same bits
+        if field.name != "reconstruction" and getattr(out, field.name) is not None:
+            assert torch.equal(getattr(out, field.name), getattr(asked, field.name)), field.name
+    with pytest.raises(ValueError, match="reconstruct=True"):
+        model.loss(out, batch)
         if value.is_floating_point():
             assert torch.isfinite(value).all(), field.name
     # A representation without vectors leaves them out.
@@ -210,7 +217,7 @@ def test_overfits_a_tiny_fixed_set(one_thread):
     def evaluate():
         model.eval()
         with torch.no_grad():
-            out = model(b["points"], b["category"])
+            out = model(b["points"], b["category"], reconstruct=True)
             terms = model.loss(out, b)
         model.train()
         return out, terms

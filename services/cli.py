@@ -371,7 +371,7 @@ def bench_labels(
 def bench_all(
     out: Annotated[Path, typer.Option(help="folder for bench.json and bench.md")] = Path("docs/bench"),
 ) -> None:
-    """Run the transport, render, model and serve benchmarks; write bench.json and a markdown summary."""
+    """Run the transport, render, model, serve, eval and detect benchmarks; write bench.json and a markdown summary."""
     from fsnet.tools.bench.summary import run_all_benchmarks
 
     paths = run_all_benchmarks(out, echo=typer.echo)

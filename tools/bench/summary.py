@@ -15,13 +15,18 @@ from fsnet.tools.bench.report import machine_description, write_json
 TARGETS: tuple[tuple[str, str, float], ...] = (
     ("transport.frames_per_s", ">=", 1000.0), ("transport.ratio", ">=", 0.6),
     ("render.service_fps", ">=", 10.0), ("render.ratio", ">=", 0.6), ("render.ratio_no_visibility", ">=", 0.85),
-    ("model.paper_train_speedup", ">=", 3.0), ("model.cpu_train_samples_per_s", ">=", 20.0),
-    ("model.cpu_infer_ms_b1", "<=", 15.0),
+    ("model.paper_train_speedup", ">=", 5.0), ("model.paper_infer_ms_b1", "<=", 35.0),
+    ("model.cpu_train_samples_per_s", ">=", 20.0), ("model.cpu_infer_ms_b1", "<=", 15.0),
     ("serve.p50_ms_1obj", "<=", 40.0), ("serve.p50_ms_5obj", "<=", 100.0), ("serve.concurrent_errors", "<=", 0.0),
+    ("eval.iou_ms_symmetric", "<=", 5.0),
+    ("detect.detect_ms_p50", "<=", 40.0), ("detect.estimate_nobox_ms_p50_5obj", "<=", 120.0),
 )
 
 
 def _benchmarks() -> dict[str, Callable[[], dict[str, Any]]]:
+    from fsnet.shared.default_model import DEFAULT_DETECTOR_DIR
+    from fsnet.tools.bench.detect import run_detect_bench
+    from fsnet.tools.bench.eval import run_eval_bench
     from fsnet.tools.bench.model import run_model_bench
     from fsnet.tools.bench.render import run_render_bench
     from fsnet.tools.bench.serve import run_serve_bench
@@ -41,7 +46,8 @@ def _benchmarks() -> dict[str, Callable[[], dict[str, Any]]]:
 
     serve_command = [sys.executable, "-m", "fsnet.services", "serve", "--no-watch"]
     return {"transport": run_transport_bench, "render": run_render_bench, "model": model_bench,
-            "serve": lambda: run_serve_bench(server_command=serve_command)}
+            "serve": lambda: run_serve_bench(server_command=serve_command), "eval": run_eval_bench,
+            "detect": lambda: run_detect_bench(DEFAULT_DETECTOR_DIR, serve_command)}
 
 
 def run_all_benchmarks(out_dir: Path, echo: Callable[[str], None] = print) -> list[Path]:

@@ -34,36 +34,48 @@ comparison with papers that report it.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from fsnet.shared.evaluation.symmetric_iou import y_rotation
-from fsnet.shared.geometry.boxes import box_corners_cam
+from fsnet.shared.geometry.boxes import box_corners_obj
 
 #: Number of spins of the prediction about Y in the NOCS code, over the full turn.
 NOCS_SYMMETRY_STEPS = 20
 
 
-def _corner_array(rotation: np.ndarray, translation_m: np.ndarray, size_m: np.ndarray) -> np.ndarray:
-    """Box corners as the NOCS code holds them: a (3, 8) array, one column per corner, camera frame."""
-    return box_corners_cam(rotation, translation_m, size_m).T
+def _corner_arrays(rotations: np.ndarray, translation_m: np.ndarray, size_m: np.ndarray) -> np.ndarray:
+    """Box corners as the NOCS code holds them, one (3, 8) array per rotation: (S, 3, 8) for (S, 3, 3)
+    rotations, one column per corner, camera frame."""
+    corners = box_corners_obj(size_m) @ np.swapaxes(rotations, -1, -2) + np.asarray(translation_m, np.float64)
+    return np.swapaxes(corners, -1, -2)
 
 
-def _minmax_iou(corners_a: np.ndarray, corners_b: np.ndarray, axis: int) -> float:
-    """``asymmetric_3d_iou`` of the NOCS code on (3, 8) corner arrays, min/max taken over ``axis``."""
-    a_max, a_min = corners_a.max(axis=axis), corners_a.min(axis=axis)
+def _minmax_ious(corners_a: np.ndarray, corners_b: np.ndarray, axis: int) -> np.ndarray:
+    """``asymmetric_3d_iou`` of the NOCS code between each (3, 8) array of ``corners_a`` (S, 3, 8) and
+    ``corners_b`` (3, 8), min/max taken over ``axis`` of the (3, 8) array; (S,)."""
+    a_max, a_min = corners_a.max(axis=axis + 1), corners_a.min(axis=axis + 1)
     b_max, b_min = corners_b.max(axis=axis), corners_b.min(axis=axis)
     overlap = np.minimum(a_max, b_max) - np.maximum(a_min, b_min)
-    inter = 0.0 if overlap.min() < 0 else float(np.prod(overlap))
-    union = float(np.prod(a_max - a_min)) + float(np.prod(b_max - b_min)) - inter
-    return inter / union if union > 0 else 0.0
+    inter = np.where(overlap.min(axis=-1) < 0, 0.0, np.prod(overlap, axis=-1))
+    union = np.prod(a_max - a_min, axis=-1) + np.prod(b_max - b_min) - inter
+    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+
+
+@functools.cache
+def _spins(steps: int) -> np.ndarray:
+    """(steps, 3, 3): the NOCS code's rotations about Y, ``2 pi i / steps``."""
+    spins = np.stack([y_rotation(2 * np.pi * i / steps) for i in range(steps)])
+    spins.flags.writeable = False
+    return spins
 
 
 def _spun_max(rotation_pred: np.ndarray, translation_pred_m: np.ndarray, size_pred_m: np.ndarray,
               corners_gt: np.ndarray, symmetric: bool, axis: int) -> float:
-    R_pred = np.asarray(rotation_pred, np.float64)
     steps = NOCS_SYMMETRY_STEPS if symmetric else 1
-    return max(_minmax_iou(_corner_array(R_pred @ y_rotation(2 * np.pi * i / steps), translation_pred_m,
-                                         size_pred_m), corners_gt, axis) for i in range(steps))
+    rotations = np.asarray(rotation_pred, np.float64) @ _spins(steps)
+    return float(_minmax_ious(_corner_arrays(rotations, translation_pred_m, size_pred_m), corners_gt, axis).max())
 
 
 def nocs_legacy_iou(rotation_pred: np.ndarray, translation_pred_m: np.ndarray, size_pred_m: np.ndarray,
@@ -80,7 +92,7 @@ def nocs_legacy_iou(rotation_pred: np.ndarray, translation_pred_m: np.ndarray, s
     Returns:
         The legacy IoU value (not a true IoU; see the module docstring).
     """
-    corners_gt = _corner_array(rotation_gt, translation_gt_m, size_gt_m)
+    corners_gt = _corner_arrays(np.asarray(rotation_gt, np.float64), translation_gt_m, size_gt_m)
     return _spun_max(rotation_pred, translation_pred_m, size_pred_m, corners_gt, symmetric, axis=0)
 
 
@@ -91,5 +103,5 @@ def camera_aabb_iou(rotation_pred: np.ndarray, translation_pred_m: np.ndarray, s
 
     Arguments as in :func:`nocs_legacy_iou`.
     """
-    corners_gt = _corner_array(rotation_gt, translation_gt_m, size_gt_m)
+    corners_gt = _corner_arrays(np.asarray(rotation_gt, np.float64), translation_gt_m, size_gt_m)
     return _spun_max(rotation_pred, translation_pred_m, size_pred_m, corners_gt, symmetric, axis=1)

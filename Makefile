@@ -57,6 +57,8 @@ lint: install-dev
 # `fsnet eval` of the shipped default model on each, then docs/results.md.
 FSNET := $(VENV)/bin/fsnet
 TEST_RECIPE := --split test --scenes 60 --frames-per-scene 2 --seed 1000
+# A second, larger split of unseen instances: how far the detector's test-split AP carries (docs/detection.md).
+DETECTOR_VAL_RECIPE := --split test --scenes 200 --frames-per-scene 2 --seed 2000
 # Shapes from outside the procedural families, rendered as user meshes (tools/off_family_meshes.py).
 MESHES_RECIPE := --split test --meshes data/off-family-meshes --mesh-units m --scenes 40 --frames-per-scene 2 --seed 1000 --min-objects 3
 results: install system-deps
@@ -70,6 +72,8 @@ results: install system-deps
 	$(FSNET) eval --checkpoint default --data data/test-far --out out/results/far
 	$(FSNET) eval --checkpoint default --data data/test-resting --out out/results/resting
 	$(FSNET) eval --checkpoint default --data data/test --boxes detector --detector default --out out/results/detector
+	$(FSNET) dataset --out data/val-detector $(DETECTOR_VAL_RECIPE)
+	$(FSNET) eval --checkpoint default --data data/val-detector --boxes detector --detector default --out out/results/val-detector
 	$(PY) -m fsnet.tools.off_family_meshes data/off-family-meshes
 	$(FSNET) dataset --out data/test-meshes $(MESHES_RECIPE)
 	$(FSNET) eval --checkpoint default --data data/test-meshes --out out/results/meshes

@@ -56,18 +56,6 @@ inline void store(T* p, V v) {
   std::memcpy(p, &v, sizeof v);
 }
 
-// Whether any lane of a comparison's mask is set.
-template <typename I>
-inline bool any_lane(I m) {
-#if defined(__AVX__)
-  return !_mm256_testz_si256(reinterpret_cast<__m256i>(m), reinterpret_cast<__m256i>(m));
-#else
-  for (int l = 0; l < static_cast<int>(sizeof(I) / sizeof(m[0])); ++l)
-    if (m[l]) return true;
-  return false;
-#endif
-}
-
 // The indices j in [from, to) with dist[j] < bound, in order, written to near; returns how many. Without a
 // branch per index: a mispredicted one per point was most of the kNN's time.
 template <typename T>

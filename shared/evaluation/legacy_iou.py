@@ -39,7 +39,7 @@ import functools
 import numpy as np
 
 from fsnet.shared.evaluation.symmetric_iou import y_rotation
-from fsnet.shared.geometry.boxes import box_corners_obj
+from fsnet.shared.geometry.boxes import box_corners_cam
 
 #: Number of spins of the prediction about Y in the NOCS code, over the full turn.
 NOCS_SYMMETRY_STEPS = 20
@@ -48,8 +48,7 @@ NOCS_SYMMETRY_STEPS = 20
 def _corner_arrays(rotations: np.ndarray, translation_m: np.ndarray, size_m: np.ndarray) -> np.ndarray:
     """Box corners as the NOCS code holds them, one (3, 8) array per rotation: (S, 3, 8) for (S, 3, 3)
     rotations, one column per corner, camera frame."""
-    corners = box_corners_obj(size_m) @ np.swapaxes(rotations, -1, -2) + np.asarray(translation_m, np.float64)
-    return np.swapaxes(corners, -1, -2)
+    return np.swapaxes(box_corners_cam(rotations, translation_m, size_m), -1, -2)
 
 
 def _minmax_ious(corners_a: np.ndarray, corners_b: np.ndarray, axis: int) -> np.ndarray:
@@ -92,7 +91,7 @@ def nocs_legacy_iou(rotation_pred: np.ndarray, translation_pred_m: np.ndarray, s
     Returns:
         The legacy IoU value (not a true IoU; see the module docstring).
     """
-    corners_gt = _corner_arrays(np.asarray(rotation_gt, np.float64), translation_gt_m, size_gt_m)
+    corners_gt = _corner_arrays(rotation_gt, translation_gt_m, size_gt_m)
     return _spun_max(rotation_pred, translation_pred_m, size_pred_m, corners_gt, symmetric, axis=0)
 
 
@@ -103,5 +102,5 @@ def camera_aabb_iou(rotation_pred: np.ndarray, translation_pred_m: np.ndarray, s
 
     Arguments as in :func:`nocs_legacy_iou`.
     """
-    corners_gt = _corner_arrays(np.asarray(rotation_gt, np.float64), translation_gt_m, size_gt_m)
+    corners_gt = _corner_arrays(rotation_gt, translation_gt_m, size_gt_m)
     return _spun_max(rotation_pred, translation_pred_m, size_pred_m, corners_gt, symmetric, axis=1)

@@ -27,10 +27,11 @@ def box_corners_obj(size_m: np.ndarray) -> np.ndarray:
 
 
 def box_corners_cam(rotation: np.ndarray, translation_m: np.ndarray, size_m: np.ndarray) -> np.ndarray:
-    """Corners (8, 3) of the object box in the camera frame, for pose ``R_cam_from_obj``, ``t``."""
+    """Corners (8, 3) of the object box in the camera frame, for pose ``R_cam_from_obj``, ``t``; for a stack of
+    rotations (..., 3, 3), one set per rotation (..., 8, 3)."""
     R = np.asarray(rotation, dtype=np.float64)
     t = np.asarray(translation_m, dtype=np.float64)
-    return box_corners_obj(size_m) @ R.T + t
+    return box_corners_obj(size_m) @ np.swapaxes(R, -1, -2) + t
 
 
 def bbox_xyxy_from_mask(mask: np.ndarray) -> tuple[float, float, float, float] | None:

@@ -312,6 +312,9 @@ def bench_detect(
                f"p95 {f['detect_ms_p95']:.1f} ms")
     typer.echo(f"POST /estimate without boxes, 5 objects: p50 {f['estimate_nobox_ms_p50_5obj']:.1f} ms  "
                f"p95 {f['estimate_nobox_ms_p95_5obj']:.1f} ms ({f['estimate_nobox_mean_objects']:.1f} objects found)")
+    server = {k.removeprefix("estimate_nobox_server_").removesuffix("_ms_p50"): v for k, v in f.items()
+              if k.startswith("estimate_nobox_server_")}
+    typer.echo("  in the server (p50): " + ", ".join(f"{part} {ms:.1f} ms" for part, ms in server.items()))
     typer.echo(f"training: {f['train_images_per_s']:.1f} images/s")
     write_json(json_path, f)
 

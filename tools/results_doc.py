@@ -2,9 +2,9 @@
 
     python -m fsnet.tools.results_doc OUT_DIR DOC_PATH [TRAINING_NOTES [STUDIES_DIR]]
 
-``OUT_DIR`` holds ``gt/``, ``jitter/``, ``clean/``, ``far/``, ``resting/``, ``detector/``, ``meshes/`` and
-``meshes-detector/`` (each with metrics.json, metrics.md, run.json and the curve PNGs; a missing one leaves its
-rows out); the curves of ``gt`` are copied next to the document. ``STUDIES_DIR``
+``OUT_DIR`` holds ``gt/``, ``jitter/``, ``clean/``, ``far/``, ``resting/``, ``detector/``, ``meshes/``,
+``meshes-detector/`` and ``val-detector/`` (each with metrics.json, metrics.md, run.json and the curve PNGs;
+a missing one leaves its rows out); the curves of ``gt`` are copied next to the document. ``STUDIES_DIR``
 (docs/studies, filled by :mod:`fsnet.tools.experiments.publish`) adds the section of the paper's studies.
 """
 
@@ -37,6 +37,8 @@ SETTINGS = (
 #: accuracy with its boxes (setting ``detector``) may fall below the ground-truth boxes' (``gt``), in points.
 DETECTOR_MEAN_AP50, DETECTOR_CATEGORY_AP50 = 95.0, 90.0
 DETECTOR_POSE_POINTS = (("iou50", 3.0), ("10deg5cm", 3.0), ("5deg5cm", 3.0))
+#: (column label, output folder) of the splits whose detector AP is shown beside the test split's.
+DETECTOR_SPLITS = (("off-family", "meshes-detector"), ("validation", "val-detector"))
 #: The accuracy the shipped default model must reach on the main setting (gt), as (category or None for the
 #: mean over categories, operating point, minimum fraction of objects): the project's acceptance bar
 #: (issue 14), published as the "Targets" table of docs/results.md, which this module writes.
@@ -89,16 +91,18 @@ def targets_table(summary: dict) -> list[str]:
 
 
 def detector_section(out_dir: Path) -> list[str]:
-    """The 2D detector's targets and its AP per category on the test split and the off-family shapes."""
+    """The 2D detector's targets and its AP per category on the test split, beside the other splits scored."""
     detector, gt = _load(out_dir / "detector"), _load(out_dir / "gt")
     if detector is None or gt is None:
         return []
     test = detector[0]["detection"]
-    meshes = _load(out_dir / "meshes-detector")
-    off = meshes[0]["detection"] if meshes is not None else None
+    others = [(label, loaded[0]["detection"]) for label, folder in DETECTOR_SPLITS
+              if (loaded := _load(out_dir / folder)) is not None]
     lines = ["## 2D detector", "",
              f"`{_in_project(detector[1]['detector'])}` on `{detector[1]['data']}` (every instance unseen in "
-             "training) and, where run, on the off-family shapes. COCO box AP (%) through pycocotools over every "
+             "training) and, where run, on the off-family shapes and the validation split (docs/detection.md: "
+             "the same recipe as the test split with another seed, 400 frames, to show how far the test "
+             "split's margins carry). COCO box AP (%) through pycocotools over every "
              "detection the network keeps; the pose rows above use those scoring at least "
              f"{test['min_score']:g}: {test['missed']} objects missed, {test['false_positives']} false positives "
              "on the test split. Definitions: docs/detection.md.", "",
@@ -113,17 +117,17 @@ def detector_section(out_dir: Path) -> list[str]:
     for point, points in DETECTOR_POSE_POINTS:
         drop = 100 * (gt[0]["mean"]["accuracy"][point] - detector[0]["mean"]["accuracy"][point])
         lines.append(row(f"{point} drop from ground-truth boxes (points)", drop, points, higher=False))
-    header = "| category | objects | AP50 | AP |" + (" off-family objects | off-family AP50 | off-family AP |"
-                                                   if off else "")
-    lines += ["", header, "|---|---|---|---|" + ("---|---|---|" if off else "")]
+    header = "| category | objects | AP50 | AP |" + "".join(f" {label} objects | {label} AP50 | {label} AP |"
+                                                          for label, _ in others)
+    lines += ["", header, "|---|---|---|---|" + "---|---|---|" * len(others)]
     for name, c in test["per_category"].items():
         cells = f"| {name} | {c['num_gt']} | {c['ap50']:.1f} | {c['ap']:.1f} |"
-        if off:
-            o = off["per_category"].get(name)
-            cells += (f" {o['num_gt']} | {o['ap50']:.1f} | {o['ap']:.1f} |" if o else " 0 | - | - |")
+        for _, split in others:
+            o = split["per_category"].get(name)
+            cells += f" {o['num_gt']} | {o['ap50']:.1f} | {o['ap']:.1f} |" if o else " 0 | - | - |"
         lines.append(cells)
     mean = f"| **mean** | | {test['mean_ap50']:.1f} | {test['mean_ap']:.1f} |"
-    lines += [mean + (f" | {off['mean_ap50']:.1f} | {off['mean_ap']:.1f} |" if off else ""), ""]
+    lines += [mean + "".join(f" | {split['mean_ap50']:.1f} | {split['mean_ap']:.1f} |" for _, split in others), ""]
     return lines
 
 

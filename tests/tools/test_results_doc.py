@@ -56,6 +56,15 @@ def test_the_section_scores_the_detector_against_its_targets_and_the_ground_trut
     assert lines[-2] == "| **mean** | | 94.0 | 47.0 | | 80.0 | 40.0 |"
     assert any(row.startswith("| meshes-detector: ") for row in robustness_table(tmp_path))
 
+    # The validation split comes after them, in its own columns.
+    _report(tmp_path / "val-detector", {"iou50": 0.8, "10deg5cm": 0.7, "5deg5cm": 0.5}, run,
+            _detection({"bottle": 92.0, "mug": 86.0}))
+    lines = detector_section(tmp_path)
+    header = next(line for line in lines if line.startswith("| category |"))
+    assert header.endswith("| off-family AP | validation objects | validation AP50 | validation AP |")
+    assert "| mug | 5 | 89.0 | 44.5 | 0 | - | - | 5 | 86.0 | 43.0 |" in lines
+    assert lines[-2] == "| **mean** | | 94.0 | 47.0 | | 80.0 | 40.0 | | 89.0 | 44.5 |"
+
 
 def test_the_protocol_section_gives_each_variant_of_each_box_source(tmp_path):
     run = {"data": "data/test"}

@@ -6,7 +6,8 @@ All three on frames rendered for the run (640 x 480, REAL275 camera, five object
   uses (the serving configuration);
 - ``estimate_nobox_ms_p50_5obj``: ``POST /estimate`` without detections (``max_objects`` 5,
   ``min_score`` 0: the detector's five best boxes), whole round trip from a client, against a real
-  server started for the run;
+  server started for the run, with the medians of the server's own ``timing_ms`` parts beside it
+  (``estimate_nobox_server_{decode,detect,model,total}_ms_p50``: where the round trip goes);
 - ``train_images_per_s``: steps of :class:`DetectorTrainer` with the default recipe, after warm-up.
 """
 
@@ -79,9 +80,16 @@ def _nobox_body(frame: Frame) -> bytes:
     return json.dumps(body).encode()
 
 
-def _estimate_latencies(url: str, frames: list[Frame], requests: int) -> tuple[list[float], float]:
+#: The parts of the server's own ``timing_ms`` whose medians the benchmark reports beside the round trip.
+_SERVER_PARTS = ("decode", "detect", "model", "total")
+
+
+def _estimate_latencies(url: str, frames: list[Frame], requests: int
+                        ) -> tuple[list[float], float, dict[str, list[float]]]:
+    """Round-trip seconds of each request, the mean objects found, and the server's timing_ms of each."""
     bodies = [_nobox_body(f) for f in frames]
     latencies, found = [], 0
+    server: dict[str, list[float]] = {part: [] for part in _SERVER_PARTS}
     with httpx.Client(base_url=url, timeout=60) as client:
         for i in range(requests + len(bodies)):
             t0 = time.perf_counter()
@@ -91,8 +99,11 @@ def _estimate_latencies(url: str, frames: list[Frame], requests: int) -> tuple[l
                 raise RuntimeError(f"POST /estimate without detections answered {r.status_code}: {r.text[:300]}")
             if i >= len(bodies):  # the first pass over the frames warms up
                 latencies.append(elapsed)
-                found += len(r.json()["objects"])
-    return latencies, found / max(1, len(latencies))
+                answer = r.json()
+                found += len(answer["objects"])
+                for part in _SERVER_PARTS:
+                    server[part].append(answer["timing_ms"][part] / 1e3)
+    return latencies, found / max(1, len(latencies)), server
 
 
 def _train_rate(root: Path, run_dir: Path, steps: int) -> float:
@@ -116,9 +127,10 @@ def run_detect_bench(detector_dir: Path, server_command: list[str], requests: in
         finally:
             torch.set_num_threads(threads_before)
         with serving([*server_command, "--detector", str(detector_dir)]) as url:
-            estimate, objects = _estimate_latencies(url, frames, requests)
+            estimate, objects, server = _estimate_latencies(url, frames, requests)
         rate = _train_rate(root, Path(tmp) / "run", train_steps)
     return {"detect_ms_p50": percentile_ms(detect, 50), "detect_ms_p95": percentile_ms(detect, 95),
             "estimate_nobox_ms_p50_5obj": percentile_ms(estimate, 50),
             "estimate_nobox_ms_p95_5obj": percentile_ms(estimate, 95), "estimate_nobox_mean_objects": objects,
+            **{f"estimate_nobox_server_{part}_ms_p50": percentile_ms(server[part], 50) for part in _SERVER_PARTS},
             "train_images_per_s": rate, "serving_threads": _serving_threads(), **machine_description()}

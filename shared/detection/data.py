@@ -75,7 +75,9 @@ class DetectionFrames(Dataset):
     def __init__(self, folders: Sequence[Path], config: DetectorTrainConfig,
                  category_map: dict[int, ObjectMapping] | None = None):
         self.config = config
-        self._frames = BopFrames(folders, category_map)
+        # A depth detector never reads colour: not decoding it saves the DataLoader worker a third of
+        # the pixels, on cores it shares with the training.
+        self._frames = BopFrames(folders, category_map, colour=config.model.input != "depth")
 
     def __len__(self) -> int:
         return len(self._frames)

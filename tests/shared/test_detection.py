@@ -209,6 +209,17 @@ def test_dataset_samples_are_scaled_to_the_network(tiny):
     assert torch.allclose(target["boxes"], want["boxes"] * 0.6, atol=1e-4)
 
 
+def test_only_a_detector_that_reads_colour_decodes_it(tiny):
+    depth = DetectionFrames([tiny], small_run())
+    rgbd = DetectionFrames([tiny], small_run(model=DetectorConfig(max_side_px=96, input="rgbd")))
+    assert depth.frame(0).rgb.strides[:2] == (0, 0)  # never decoded: a black view of three bytes
+    assert rgbd.frame(0).rgb.any()
+    # The depth channel and the labels are the same whether colour was read or not.
+    key = SampleKey(1, augment_seed=None)
+    (image, target, _), (image_rgbd, target_rgbd, _) = depth[key], rgbd[key]
+    assert torch.equal(image[0], image_rgbd[3]) and torch.equal(target["boxes"], target_rgbd["boxes"])
+
+
 # --- checkpoints ------------------------------------------------------------------------------------
 def test_a_trained_detector_resumes_exactly_and_loads_by_folder(tiny, tmp_path):
     whole, split = tmp_path / "whole", tmp_path / "split"

@@ -105,7 +105,8 @@ def detector_metadata(service: ServiceDep) -> DetectorMetadata:
         return DetectorMetadata(enabled=True, ready=False, last_load=last)
     config = detector.config
     return DetectorMetadata(enabled=True, ready=True, version=slot.version, input=config.input,
-                            max_side_px=config.max_side_px, categories=list(config.categories),
+                            max_side_px=config.max_side_px, stages=2 if detector.classifier_config else 1,
+                            categories=list(config.categories),
                             origin=detector.source, last_load=last)
 
 

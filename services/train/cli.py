@@ -27,13 +27,14 @@ def train(settings: TrainSettings) -> None:
 
 
 def train_detector(settings: DetectorTrainSettings) -> None:
-    """Train the 2D detector of the six categories on BOP frames, from scratch (docs/detection.md)."""
+    """Train the 2D detector of the six categories on BOP frames from scratch, in two stages (docs/detection.md)."""
     from contextlib import ExitStack
 
     import torch
 
     from fsnet.services.train.announce import ModelAnnouncer
     from fsnet.shared.detection.checkpoint import DetectorCheckpointError
+    from fsnet.shared.detection.classifier_train import CropClassifierTrainer
     from fsnet.shared.detection.train import DetectorTrainer
     from fsnet.shared.pipeline.signals import stop_event_on_signals
     from fsnet.shared.train.distributed import pick_device
@@ -42,8 +43,8 @@ def train_detector(settings: DetectorTrainSettings) -> None:
 
     if settings.torch_threads:
         torch.set_num_threads(settings.torch_threads)
-    config = settings.train_config()
     try:
+        config = settings.train_config()
         with ExitStack() as stack:
             announce = None
             if settings.zenoh_connect or settings.zenoh_listen:  # servers follow its checkpoints
@@ -54,14 +55,20 @@ def train_detector(settings: DetectorTrainSettings) -> None:
                                            kind="detector")
                 stack.callback(announcer.close)
                 announce = announcer.announce
-            trainer = DetectorTrainer(config, settings.data, settings.out, resume=settings.resume,
-                                      device=pick_device(settings.device), category_map=settings.object_mappings(),
-                                      on_checkpoint=announce)
+            if settings.stage == "classifier":
+                trainer = CropClassifierTrainer(settings.classifier_config(), settings.first_stage, settings.data,
+                                                settings.out, resume=settings.resume,
+                                                category_map=settings.object_mappings(), on_checkpoint=announce)
+            else:
+                trainer = DetectorTrainer(config, settings.data, settings.out, resume=settings.resume,
+                                          device=pick_device(settings.device), category_map=settings.object_mappings(),
+                                          on_checkpoint=announce)
             result = trainer.run(stop_event_on_signals())
     except (RunExistsError, DetectorCheckpointError, FileNotFoundError, ValueError) as e:
         raise fail(str(e), code=3) from None
     saved = result.last_checkpoint
-    typer.echo(f"step {result.step}, loss {result.final_loss:.4f}, {result.images_per_s:.1f} images/s, "
-               f"checkpoint {saved.path if saved else '-'}")
+    rate = (f"{result.images_per_s:.1f} images/s" if settings.stage == "detector"
+            else f"{result.crops_per_s:.0f} crops/s")
+    typer.echo(f"step {result.step}, loss {result.final_loss:.4f}, {rate}, checkpoint {saved.path if saved else '-'}")
     if saved is None or saved.step != result.step:
         raise fail(f"the checkpoint of step {result.step} could not be written (see the log above)", code=3)

@@ -3,7 +3,11 @@
 ``model.json`` of a detector::
 
     {"format": "fsnet-detector", "format_version": 1, "kind": "detector",
-     "config": <DetectorConfig>, "categories": [...], "code_version": "...", "metadata": {...}}
+     "config": <DetectorConfig>, "categories": [...], "code_version": "...", "metadata": {...},
+     "classifier": <CropClassifierConfig>}     (only a two-stage detector's)
+
+The weights are the first stage's FCOS state dict and, with a second stage, the classifier's under the
+``crop_classifier.`` prefix (shared/detection/classifier.py).
 
 ``kind`` tells a detector folder from a pose model folder (whose ``model.json`` has none and reads as
 ``"pose"``) wherever one may be handed the other: a server's model directory, an announcement. A
@@ -24,7 +28,8 @@ from safetensors.torch import save
 from torchvision.models.detection import FCOS
 
 import fsnet.shared
-from fsnet.shared.detection.config import DetectorConfig
+from fsnet.shared.detection.classifier import attach_classifier
+from fsnet.shared.detection.config import CropClassifierConfig, DetectorConfig
 from fsnet.shared.detection.model import build_detector
 from fsnet.shared.files import write_atomic
 from fsnet.shared.messages.model import MAX_MODEL_JSON_BYTES, MAX_WEIGHTS_BYTES
@@ -45,9 +50,14 @@ def model_kind(description: dict[str, Any]) -> str:
     return str(description.get("kind", "pose"))
 
 
-def detector_json(config: DetectorConfig, **metadata: Any) -> dict[str, Any]:
-    return {"format": FORMAT, "format_version": FORMAT_VERSION, "kind": KIND, "config": config.to_dict(),
-            "categories": list(config.categories), "code_version": fsnet.shared.__version__, "metadata": metadata}
+def detector_json(config: DetectorConfig, classifier: CropClassifierConfig | None = None, **metadata: Any
+                  ) -> dict[str, Any]:
+    description = {"format": FORMAT, "format_version": FORMAT_VERSION, "kind": KIND, "config": config.to_dict(),
+                   "categories": list(config.categories), "code_version": fsnet.shared.__version__,
+                   "metadata": metadata}
+    if classifier is not None:
+        description["classifier"] = classifier.to_dict()
+    return description
 
 
 def config_from_detector_json(description: Any, source: str) -> DetectorConfig:
@@ -65,11 +75,29 @@ def config_from_detector_json(description: Any, source: str) -> DetectorConfig:
         raise DetectorCheckpointError(f"{source}: {e}") from None
 
 
-def save_detector(directory: str | Path, model: FCOS, config: DetectorConfig, **metadata: Any) -> Path:
-    """Write ``model.safetensors`` and ``model.json`` of a detector into ``directory`` (each atomically)."""
+def classifier_from_detector_json(description: dict[str, Any], source: str) -> CropClassifierConfig | None:
+    """The second stage's config of a detector ``model.json``, None for a single-stage detector."""
+    if "classifier" not in description:
+        return None
+    try:
+        classifier = CropClassifierConfig.from_dict(description["classifier"])
+    except ValueError as e:
+        raise DetectorCheckpointError(f"{source}: {e}") from None
+    first = config_from_detector_json(description, source)
+    if classifier.categories != first.categories:
+        raise DetectorCheckpointError(f"{source}: the classifier's categories {list(classifier.categories)} are not "
+                                      f"the first stage's {list(first.categories)}")
+    return classifier
+
+
+def save_detector(directory: str | Path, model: FCOS, config: DetectorConfig,
+                  classifier: CropClassifierConfig | None = None, **metadata: Any) -> Path:
+    """Write ``model.safetensors`` and ``model.json`` of a detector into ``directory`` (each atomically);
+    ``classifier`` describes the second stage ``model`` carries, if it carries one."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(detector_json(config, **metadata), indent=2, sort_keys=True) + "\n"  # fails before any write
+    # The JSON is made first: a config that cannot be written fails before any file is.
+    text = json.dumps(detector_json(config, classifier, **metadata), indent=2, sort_keys=True) + "\n"
     write_atomic(directory / MODEL_WEIGHTS, save({k: v.contiguous() for k, v in model.state_dict().items()}))
     write_atomic(directory / MODEL_JSON, text)
     return directory
@@ -108,11 +136,14 @@ def detector_from_bytes(weights: bytes, model_json: bytes, source: str, device: 
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise DetectorCheckpointError(f"{source}: {MODEL_JSON} is not JSON ({e})") from None
     config = config_from_detector_json(description, source)
+    classifier = classifier_from_detector_json(description, source)
     try:
         state = safetensors_load(weights)
     except (SafetensorError, OSError, ValueError) as e:
         raise DetectorCheckpointError(f"{source}: unreadable safetensors ({e})") from None
     model = build_detector(config)  # bounded config fields keep this network small, whatever the file says
+    if classifier is not None:
+        attach_classifier(model, classifier)
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as e:

@@ -154,10 +154,99 @@ class DetectorTrainConfig(Config):
     augment: DetectorAugmentConfig = field(default_factory=DetectorAugmentConfig)
 
     def lr_at(self, step: int) -> float:
-        """The learning rate of ``step``: a linear warm-up, then a cosine down to ``lr * final_lr_fraction``."""
-        if step < self.warmup_steps:
-            return self.lr * (step + 1) / self.warmup_steps
-        span = max(1, self.steps - self.warmup_steps)
-        progress = min(1.0, (step - self.warmup_steps) / span)
-        floor = self.lr * self.final_lr_fraction
-        return floor + (self.lr - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
+        return warmup_cosine_lr(step, self.steps, self.lr, self.warmup_steps, self.final_lr_fraction)
+
+
+def warmup_cosine_lr(step: int, steps: int, lr: float, warmup_steps: int, final_lr_fraction: float) -> float:
+    """The learning rate of ``step``: a linear warm-up, then a cosine down to ``lr * final_lr_fraction``."""
+    if step < warmup_steps:
+        return lr * (step + 1) / warmup_steps
+    span = max(1, steps - warmup_steps)
+    progress = min(1.0, (step - warmup_steps) / span)
+    floor = lr * final_lr_fraction
+    return floor + (lr - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+@dataclass(frozen=True)
+class CropClassifierConfig(Config):
+    """The detector's second stage: a classifier of depth crops around the first stage's boxes.
+
+    Each box becomes a square crop of ``context`` times its longer side about its centre, resampled to
+    ``side_px``; the crop's channels are its depth relative to the crop's median (in units of
+    ``depth_scale_m``, clipped at ``depth_clip``), whether depth was measured, and the crop's side in
+    metres (over ``size_scale_m``), so the classifier sees shape and size at one resolution whatever the
+    object's distance (shared/detection/crops.py). A box's final score is ``sqrt(o * p)``: ``o`` the best
+    first-stage score among the boxes overlapping it at IoU >= ``overlap_iou`` (any category: the evidence
+    that something is there), ``p`` the classifier's probability of the box's category.
+
+    Attributes:
+        categories: the classes, as the first stage's; the classifier adds background as the last class.
+        backbone: torchvision classification trunk, built with ``weights=None``.
+    """
+
+    categories: tuple[str, ...] = CATEGORIES
+    backbone: Literal["mobilenet_v3_small"] = "mobilenet_v3_small"
+    side_px: int = bounded(64, ge=32, le=256)
+    context: float = bounded(1.25, ge=1, le=3)
+    depth_scale_m: float = bounded(0.1, gt=0, le=10)
+    depth_clip: float = bounded(3.0, gt=0, le=100)
+    size_scale_m: float = bounded(0.3, gt=0, le=100)
+    overlap_iou: float = bounded(0.7, gt=0, le=1)
+
+    @property
+    def num_classes(self) -> int:
+        """The categories and background."""
+        return len(self.categories) + 1
+
+
+@dataclass(frozen=True)
+class CropClassifierTrainConfig(Config):
+    """Training the second stage on the crops of a trained first stage (shared/detection/classifier_train.py).
+
+    Each step reads ``batch_frames`` frames. Every annotated object gives its box and ``jitters - 1``
+    jittered copies (centre moved by up to ``jitter_shift`` of the box, size scaled within
+    ``jitter_scale``), labelled with its category; every box the first stage found with a score of at
+    least ``mine_min_score`` gives a crop too: the category of the object it overlaps at IoU >=
+    ``positive_iou``, background when it overlaps none at ``background_iou``, and nothing in between.
+
+    Attributes:
+        steps, lr, weight_decay, warmup_steps, final_lr_fraction: AdamW on the classifier alone
+            (the first stage is frozen), the warm-up and cosine of :func:`warmup_cosine_lr`.
+        label_smoothing: of the cross-entropy.
+        flip_probability, depth_noise: a crop's horizontal flip, and Gaussian noise on its relative
+            depth (in ``depth_scale_m`` units).
+    """
+
+    steps: int = bounded(2000, ge=1)
+    batch_frames: int = bounded(4, ge=1, le=1024)
+    lr: float = bounded(2e-3, gt=0, le=1)
+    weight_decay: float = bounded(1e-4, ge=0, le=1)
+    warmup_steps: int = bounded(100, ge=0)
+    final_lr_fraction: float = bounded(0.02, ge=0, le=1)
+    label_smoothing: float = bounded(0.05, ge=0, lt=1)
+    jitters: int = bounded(3, ge=1, le=16)
+    jitter_shift: float = bounded(0.1, ge=0, le=0.5)
+    jitter_scale: tuple[float, float] = bounded((0.85, 1.2), gt=0, le=4)
+    mine_min_score: float = bounded(0.1, ge=0, le=1)
+    positive_iou: float = bounded(0.5, gt=0, le=1)
+    background_iou: float = bounded(0.3, ge=0, le=1)
+    flip_probability: float = bounded(0.5, ge=0, le=1)
+    depth_noise: float = bounded(0.05, ge=0, le=10)
+    min_visible_pixels: int = bounded(SampleConfig.min_visible_pixels, ge=0)
+    seed: int = bounded(0, ge=0)
+    checkpoint_every: int = bounded(500, ge=1)
+    keep_last: int = bounded(3, ge=1)
+    log_every: int = bounded(10, ge=1)
+    workers: int = bounded(1, ge=0, le=64)
+    model: CropClassifierConfig = field(default_factory=CropClassifierConfig)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.jitter_scale[0] > self.jitter_scale[1]:
+            raise ValueError(f"CropClassifierTrainConfig.jitter_scale must be (min, max), got {self.jitter_scale}")
+        if self.background_iou > self.positive_iou:
+            raise ValueError("CropClassifierTrainConfig.background_iou must not exceed positive_iou, got "
+                             f"{self.background_iou} > {self.positive_iou}")
+
+    def lr_at(self, step: int) -> float:
+        return warmup_cosine_lr(step, self.steps, self.lr, self.warmup_steps, self.final_lr_fraction)

@@ -3,6 +3,8 @@
 CONVENTIONS
 - Boxes are float xyxy pixels of the frame given, x right, y down (shared/detection/model.py).
 - Detections come sorted by descending score; ``min_score`` and ``max_objects`` cut that list.
+- A two-stage detector (one whose folder carries a crop classifier, shared/detection/classifier.py)
+  re-scores the first stage's boxes; it needs the camera's ``fx_px`` to know the crops' size in metres.
 """
 
 from __future__ import annotations
@@ -15,8 +17,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from fsnet.shared.detection.checkpoint import config_from_detector_json, load_detector
+from fsnet.shared.detection.checkpoint import classifier_from_detector_json, config_from_detector_json, load_detector
+from fsnet.shared.detection.classifier import CLASSIFIER_ATTRIBUTE, crop_probabilities, rescore, worth_classifying
 from fsnet.shared.detection.model import image_tensor
+
+#: The focal length of :meth:`Detector.warm_up`'s blank frame (any positive value does).
+WARM_UP_FX_PX = 500.0
 
 
 @dataclass(frozen=True)
@@ -35,6 +41,7 @@ class Detector:
         self.version = version  # set by who knows it (an announcement); else derived from the metadata
         self.description = description
         self.config = config_from_detector_json(description, source)
+        self.classifier_config = classifier_from_detector_json(description, source)
         self.source = source
         self._lock = threading.Lock()
 
@@ -43,16 +50,40 @@ class Detector:
         model, description = load_detector(path)
         return cls(model, description, str(path))
 
-    def detect(self, rgb: np.ndarray | None, depth_m: np.ndarray | None, *, min_score: float = 0.0,
-               max_objects: int | None = None) -> list[Detection]:
+    def warm_up(self, height: int, width: int) -> None:
+        """Run every stage once on a blank frame (a candidate that cannot is refused before it serves)."""
+        blank_depth = np.zeros((height, width), np.float32)
+        self.detect(np.zeros((height, width, 3), np.uint8), blank_depth, fx_px=WARM_UP_FX_PX)
+        if self.classifier_config is not None:
+            with self._lock, torch.inference_mode():
+                crop_probabilities(getattr(self.model, CLASSIFIER_ATTRIBUTE), blank_depth,
+                                   torch.tensor([[0.0, 0.0, width, height]]), WARM_UP_FX_PX, self.classifier_config)
+
+    @property
+    def needs_focal_length(self) -> bool:
+        """Whether :meth:`detect` needs ``fx_px`` (a two-stage detector does)."""
+        return self.classifier_config is not None
+
+    def detect(self, rgb: np.ndarray | None, depth_m: np.ndarray | None, *, fx_px: float | None = None,
+               min_score: float = 0.0, max_objects: int | None = None) -> list[Detection]:
         """Detections in one frame: rgb uint8 (H, W, 3) and/or depth float32 (H, W) metres, as the
-        detector's input needs; highest score first."""
+        detector's input needs, and the focal length along x (pixels) for a two-stage detector; highest
+        score first."""
+        if self.needs_focal_length and fx_px is None:
+            raise ValueError(f"the detector {self.source} re-scores its boxes at their size in metres and needs "
+                             "the camera's focal length fx_px")
         image = image_tensor(rgb, depth_m, self.config)
         with self._lock, torch.inference_mode():
             out = self.model([image])[0]
-        order = torch.argsort(out["scores"], descending=True, stable=True)
+            boxes, scores, labels = out["boxes"], out["scores"], out["labels"]
+            if self.classifier_config is not None:
+                keep = worth_classifying(boxes, scores, min_score, self.classifier_config)
+                boxes, scores, labels = boxes[keep], scores[keep], labels[keep]
+                probabilities = crop_probabilities(getattr(self.model, CLASSIFIER_ATTRIBUTE), depth_m, boxes, fx_px,
+                                                   self.classifier_config)
+                boxes, scores, labels = rescore(boxes, scores, labels, probabilities, self.classifier_config)
+        order = torch.argsort(scores, descending=True, stable=True)
         categories = self.config.categories
-        found = [Detection(categories[int(out["labels"][i])],
-                           tuple(float(v) for v in out["boxes"][i]), float(out["scores"][i]))
-                 for i in order.tolist() if float(out["scores"][i]) >= min_score]
+        found = [Detection(categories[int(labels[i])], tuple(float(v) for v in boxes[i]), float(scores[i]))
+                 for i in order.tolist() if float(scores[i]) >= min_score]
         return found[:max_objects] if max_objects is not None else found

@@ -32,7 +32,7 @@ def image_detections(frame: Frame, found: list[Detection],
 
 def detect_frames(detector: Detector, frames: Iterable[Frame]) -> Iterator[tuple[Frame, list[Detection]]]:
     for frame in frames:
-        yield frame, detector.detect(frame.rgb, frame.depth_m)
+        yield frame, detector.detect(frame.rgb, frame.depth_m, fx_px=frame.meta.intrinsics.fx)
 
 
 def evaluate_detector(detector: Detector, frames: Iterable[Frame],

@@ -135,7 +135,8 @@ class BoxChoice:
         if self.boxes == "jitter":
             return jittered(decoded, np.random.default_rng([self.seed, index]), BoxJitterConfig())
         if self.boxes == "detector":
-            found = self.detector.detect(frame.rgb, frame.depth_m)  # every box the network keeps, for the AP
+            # every box the network keeps, for the AP
+            found = self.detector.detect(frame.rgb, frame.depth_m, fx_px=frame.meta.intrinsics.fx)
             record.images.append(image_detections(frame, found))
             objects = [ObjectQuery(d.category, d.score, d.bbox_xyxy) for d in found if d.score >= self.min_score]
             return dataclasses.replace(decoded, objects=objects)

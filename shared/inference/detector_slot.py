@@ -13,8 +13,6 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from fsnet.shared.detection.checkpoint import detector_from_bytes
 from fsnet.shared.detection.detector import Detector
 from fsnet.shared.inference.registry import LoadEvent
@@ -66,8 +64,7 @@ class DetectorSlot:
         with self._lock:
             try:
                 candidate = build()
-                height, width = _WARM_SIZE
-                candidate.detect(np.zeros((height, width, 3), np.uint8), np.zeros((height, width), np.float32))
+                candidate.warm_up(*_WARM_SIZE)
             except Exception as e:  # every failure of a candidate is reported; the served detector stays
                 self.last_event = LoadEvent(origin, False, None, f"{type(e).__name__}: {e}", time.time_ns())
                 log.error("detector from %s refused, still serving %s: %s", origin, self.version or "none",

@@ -116,7 +116,8 @@ class Estimator:
             raise InvalidInput(f"this server's detector reads colour ({reads} input): send rgb with the request, "
                                "or give detections")
         limit = min(query.max_objects, self._max_objects or query.max_objects)
-        found = detector.detect(frame.rgb, frame.depth_m, min_score=query.min_score, max_objects=limit)
+        found = detector.detect(frame.rgb, frame.depth_m, fx_px=frame.intrinsics.fx, min_score=query.min_score,
+                                 max_objects=limit)
         objects = [ObjectQuery(d.category, d.score, d.bbox_xyxy) for d in found]
         return dataclasses.replace(frame, objects=objects, detect=None)
 

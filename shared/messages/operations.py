@@ -63,6 +63,8 @@ class DetectorMetadata(BaseModel):
     version: str | None = None
     input: str | None = Field(default=None, description="image channels it reads: rgb, depth or rgbd")
     max_side_px: int | None = None
+    stages: int | None = Field(default=None, description=(
+        "1: FCOS alone; 2: FCOS and the crop classifier that re-scores its boxes (docs/detection.md)"))
     categories: list[str] = Field(default_factory=list)
     origin: str | None = Field(default=None, description="folder it was loaded from")
     last_load: LoadStatus | None = Field(default=None, description=(

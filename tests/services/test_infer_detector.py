@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from fsnet.shared.detection.checkpoint import save_detector
-from fsnet.shared.detection.config import DetectorConfig
+from fsnet.shared.detection.classifier import attach_classifier
+from fsnet.shared.detection.config import CropClassifierConfig, DetectorConfig
 from fsnet.shared.detection.detector import Detector
 from fsnet.shared.detection.model import build_detector
 from fsnet.shared.inference.images import decode_color_image, decode_depth_png
@@ -30,7 +31,7 @@ from tests.services.test_infer_zenoh import Collector, client_session, frame_byt
 from tests.shared.test_inference_support import wait_for, write_checkpoint
 
 
-def eager_detector(folder, seed: int, input_kind: str = "rgbd") -> None:
+def eager_detector(folder, seed: int, input_kind: str = "rgbd", second_stage: bool = False) -> None:
     """An untrained detector made to fire everywhere with boxes of a few strides (its class logits and box
     sides biased up): real network, real post-processing, many scored boxes. Training is tested in
     tests/shared/test_detection.py."""
@@ -40,7 +41,10 @@ def eager_detector(folder, seed: int, input_kind: str = "rgbd") -> None:
     with torch.no_grad():
         model.head.classification_head.cls_logits.bias.fill_(4.0)
         model.head.regression_head.bbox_reg.bias.fill_(3.0)
-    save_detector(folder, model, config, run=f"eager{seed}", step=seed)
+    classifier = CropClassifierConfig() if second_stage else None
+    if classifier is not None:  # an untrained one: it re-scores every box with its own random opinion
+        attach_classifier(model, classifier)
+    save_detector(folder, model, config, classifier, run=f"eager{seed}", step=seed)
 
 
 def without_detections(body: dict, **fields) -> dict:
@@ -121,7 +125,7 @@ def test_detector_metadata_and_reload(server, client):
     running, tmp = server
     meta = client.get("/v2/models/detector").json()
     assert meta["enabled"] and meta["ready"] and meta["version"] == "eager1-step000001"
-    assert meta["input"] == "rgbd" and meta["last_load"]["ok"]
+    assert meta["input"] == "rgbd" and meta["stages"] == 1 and meta["last_load"]["ok"]
     # A new detector in the folder is served once loaded and run ...
     staged = tmp / "staged"
     eager_detector(staged, seed=2)
@@ -136,6 +140,25 @@ def test_detector_metadata_and_reload(server, client):
     assert "unreadable safetensors" in meta["last_load"]["error"]
     r = client.post("/estimate", json=without_detections(request_dict(1, with_rgb=True)))
     assert r.status_code == 200 and r.json()["objects"]
+
+
+def test_a_two_stage_detector_is_served_with_the_requests_focal_length(tmp_path):
+    write_checkpoint(tmp_path / "runs" / "first", 10, seed=0)
+    eager_detector(tmp_path / "detector", seed=3, input_kind="depth", second_stage=True)
+    settings = infer_settings(tmp_path, detector=str(tmp_path / "detector"))
+    with running_server(settings) as running, running.client() as client:
+        meta = client.get("/v2/models/detector").json()
+        assert meta["ready"] and meta["stages"] == 2
+        body = without_detections(request_dict(2, with_rgb=True), min_score=0.2)
+        r = client.post("/estimate", json=body)
+        assert r.status_code == 200, r.text
+    want = expected_detections(body, tmp_path / "detector", fx_px=REAL275_INTRINSICS.fx, min_score=0.2,
+                               max_objects=64)
+    assert want, "the eager first stage fires everywhere and some boxes pass the untrained second stage"
+    got = [(o.category, o.bbox_xyxy, o.score) for o in PoseEstimate.model_validate_json(r.content).objects]
+    assert [g[0] for g in got] == [w[0] for w in want]
+    for (_, box, score), (_, want_box, want_score) in zip(got, want, strict=True):
+        assert box == pytest.approx(want_box, abs=1e-4) and score == pytest.approx(want_score, abs=1e-6)
 
 
 def test_a_server_without_a_detector_says_so(tmp_path):

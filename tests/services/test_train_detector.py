@@ -3,6 +3,7 @@ announced over real zenoh to a server that serves them as its detector."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 
@@ -36,7 +37,7 @@ def test_help_names_the_detector_flags():
     result = run([*FSNET, "train-detector", "--help"])
     assert result.returncode == 0
     for flag in ("--data", "--input", "--backbone", "--max-side-px", "--resume", "--workers", "--model-name",
-                 "--zenoh-connect"):
+                 "--zenoh-connect", "--stage", "--first-stage"):
         assert flag in result.stdout
 
 
@@ -56,6 +57,19 @@ def test_a_run_refuses_to_overwrite_and_resumes(frames, tmp_path):
     assert [int(r["step"]) for r in MetricsLog(out).read()] == [2, 3]
     missing = run([*FSNET, "train-detector", "--data", str(tmp_path / "nowhere")])
     assert missing.returncode != 0 and "does not exist" in missing.stderr
+
+    # The second stage, over that first stage: its checkpoints are whole two-stage detector folders.
+    second = [*FSNET, "train-detector", "--stage", "classifier", "--data", str(frames), "--out", str(tmp_path / "two"),
+              "--batch-size", "2", "--workers", "0", "--torch-threads", "1", "--steps", "2"]
+    alone = run(second)
+    assert alone.returncode != 0 and "--first-stage" in alone.stderr
+    trained = run([*second, "--first-stage", str(out)])
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    assert "step 2," in trained.stdout and "crops/s" in trained.stdout
+    description = json.loads((latest_checkpoint(tmp_path / "two") / "model.json").read_text())
+    assert description["kind"] == "detector" and "classifier" in description
+    over_two = run([*second, "--first-stage", str(tmp_path / "two"), "--out", str(tmp_path / "three")])
+    assert over_two.returncode == 3 and "already has a second stage" in over_two.stderr
 
 
 def test_announced_detector_checkpoints_are_served(frames, tmp_path):

@@ -3,7 +3,7 @@
 All three on frames rendered for the run (640 x 480, REAL275 camera, five objects, sensor noise):
 
 - ``detect_ms_p50``: one frame through :class:`Detector.detect` with the torch threads ``fsnet serve``
-  uses (the serving configuration);
+  uses, at a request's default ``min_score`` (the serving configuration);
 - ``estimate_nobox_ms_p50_5obj``: ``POST /estimate`` without detections (``max_objects`` 5,
   ``min_score`` 0: the detector's five best boxes), whole round trip from a client, against a real
   server started for the run, with the medians of the server's own ``timing_ms`` parts beside it
@@ -31,6 +31,7 @@ from fsnet.shared.detection.config import DetectorTrainConfig
 from fsnet.shared.detection.detector import Detector
 from fsnet.shared.detection.train import DetectorTrainer
 from fsnet.shared.messages import REAL275_INTRINSICS, Frame
+from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE
 from fsnet.shared.messages.images import encode_color_png, encode_depth_png
 from fsnet.shared.render import DepthNoiseConfig, FrameRenderer, FrameSeeds, PyrenderBackend, SceneConfig, SceneSampler
 from fsnet.shared.shapes import ShapeSource
@@ -61,13 +62,15 @@ def _serving_threads() -> int:
 
 
 def _detect_latencies(detector: Detector, frames: list[Frame], repeats: int) -> list[float]:
+    # At the request's default min_score, as a request without one is served: a two-stage detector
+    # classifies only the boxes that can reach it.
     for frame in frames[:2]:
-        detector.detect(frame.rgb, frame.depth_m)
+        detector.detect(frame.rgb, frame.depth_m, fx_px=frame.meta.intrinsics.fx, min_score=DEFAULT_MIN_SCORE)
     latencies = []
     for i in range(repeats):
         frame = frames[i % len(frames)]
         t0 = time.perf_counter()
-        detector.detect(frame.rgb, frame.depth_m)
+        detector.detect(frame.rgb, frame.depth_m, fx_px=frame.meta.intrinsics.fx, min_score=DEFAULT_MIN_SCORE)
         latencies.append(time.perf_counter() - t0)
     return latencies
 

@@ -41,6 +41,8 @@ def train_detector(settings: DetectorTrainSettings) -> None:
     from fsnet.shared.train.loop import RunExistsError
     from fsnet.shared.transport.session import open_session
 
+    if (error := settings.stage_error()) is not None:
+        raise fail(error, code=3)
     if settings.torch_threads:
         torch.set_num_threads(settings.torch_threads)
     try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field
 
 from fsnet.services.train.settings import AnnounceSettings, CategoryMapSettings
 from fsnet.shared.config import config_field
@@ -45,7 +45,8 @@ class DetectorTrainSettings(AnnounceSettings, CategoryMapSettings):
     max_side_px: int = config_field(DetectorConfig, "max_side_px", "network input's longer side in pixels")
     seed: int = config_field(DetectorTrainConfig, "seed", "seed of weights, frame order and augmentation")
     resume: bool = Field(default=False, description="continue the run in --out from its last checkpoint")
-    device: DeviceName = Field(default="auto", description="auto, cpu, cuda or cuda:N")
+    device: DeviceName = Field(default="auto", description=(
+        "auto, cpu, cuda or cuda:N (--stage detector; the classifier stage runs on the CPU)"))
     workers: int = config_field(DetectorTrainConfig, "workers", "DataLoader processes reading frames beside training")
     checkpoint_every: int = config_field(DetectorTrainConfig, "checkpoint_every", "steps between checkpoints")
     keep_last: int = config_field(DetectorTrainConfig, "keep_last", "checkpoints kept")
@@ -53,11 +54,12 @@ class DetectorTrainSettings(AnnounceSettings, CategoryMapSettings):
     model_name: str = Field(default="detector", description=(
         "announced on fsnet/models/<name> (with --zenoh-connect or --zenoh-listen), as a detector"))
 
-    @model_validator(mode="after")
-    def _first_stage_for_the_classifier(self) -> DetectorTrainSettings:
+    def stage_error(self) -> str | None:
+        """Why the stage and --first-stage do not go together, if they do not (checked when the command runs,
+        so that each setting alone stays a valid value of its own)."""
         if (self.stage == "classifier") != (self.first_stage is not None):
-            raise ValueError("--first-stage names the trained first stage, and goes with --stage classifier only")
-        return self
+            return "--first-stage names the trained first stage, and goes with --stage classifier only"
+        return None
 
     def _given(self, **fields: object) -> dict[str, object]:
         return {name: value for name, value in fields.items() if value is not None}

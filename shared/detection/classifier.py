@@ -15,9 +15,12 @@ CONVENTIONS
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import torch
 from torch import nn
+from torch.fx.experimental.optimization import fuse
 from torchvision.models import mobilenet_v3_small
 from torchvision.ops import box_iou
 
@@ -41,12 +44,25 @@ def attach_classifier(first_stage: nn.Module, config: CropClassifierConfig) -> n
     return classifier
 
 
+def inference_classifier(classifier: nn.Module) -> nn.Module:
+    """An eval-mode copy of ``classifier`` for serving: each convolution's batch norm folded into it
+    (``torch.fx``) and channels-last memory. At a dozen 64 px crops the network's time is mostly per-op
+    overhead, which this nearly halves (docs/detection.md); the outputs agree to float rounding (tested)."""
+    fused = fuse(copy.deepcopy(classifier).eval())
+    return fused.to(memory_format=torch.channels_last)
+
+
 def crop_probabilities(classifier: nn.Module, depth_m: np.ndarray, boxes_xyxy: torch.Tensor, fx_px: float,
                        config: CropClassifierConfig) -> torch.Tensor:
-    """(N, C + 1) class probabilities of the crops of ``boxes_xyxy``, in the classifier's current mode."""
+    """(N, C + 1) class probabilities of the crops of ``boxes_xyxy``, in the classifier's current mode.
+
+    Identical boxes are cropped and classified once: FCOS regresses one box per location for every
+    class, so the hedges of one location (the same box under two categories) share it."""
     if len(boxes_xyxy) == 0:
         return torch.zeros((0, config.num_classes))
-    return torch.softmax(classifier(depth_crops(depth_m, boxes_xyxy, fx_px, config)), dim=1)
+    unique, inverse = torch.unique(boxes_xyxy, dim=0, return_inverse=True)
+    crops = depth_crops(depth_m, unique, fx_px, config).contiguous(memory_format=torch.channels_last)
+    return torch.softmax(classifier(crops), dim=1)[inverse]
 
 
 def overlap_evidence(boxes_xyxy: torch.Tensor, scores: torch.Tensor, overlap_iou: float) -> torch.Tensor:

@@ -35,9 +35,9 @@ import fsnet.shared
 from fsnet.shared.bop.frames import BopFrames
 from fsnet.shared.bop.reader import ObjectMapping
 from fsnet.shared.data.steps import SampleKey, StepBatches
-from fsnet.shared.detection.checkpoint import detector_json, load_detector
+from fsnet.shared.detection.checkpoint import config_from_detector_json, detector_json, load_detector
 from fsnet.shared.detection.classifier import attach_classifier
-from fsnet.shared.detection.config import CropClassifierTrainConfig, DetectorConfig
+from fsnet.shared.detection.config import CropClassifierTrainConfig
 from fsnet.shared.detection.crops import depth_crops
 from fsnet.shared.detection.detector import Detector
 from fsnet.shared.detection.metrics import box_iou_xyxy
@@ -157,7 +157,8 @@ class ClassifierTrainResult:
 
 class CropClassifierTrainer:
     """One second-stage run in ``run_dir``: the classifier of ``config`` on the frames of ``folders``, over
-    the frozen first stage in ``first_stage`` (a detector folder or run folder)."""
+    the frozen first stage in ``first_stage`` (a detector folder or run folder). It runs on the CPU: the
+    crops are cut where the frames are read, and a default run takes about 20 minutes there."""
 
     def __init__(self, config: CropClassifierTrainConfig, first_stage: Path, folders: Sequence[Path], run_dir: Path,
                  *, resume: bool = False, category_map: dict[int, ObjectMapping] | None = None,
@@ -170,7 +171,7 @@ class CropClassifierTrainer:
         if "classifier" in description:
             raise ValueError(f"{first_stage} already has a second stage: train the classifier over a first stage "
                              "(fsnet train-detector --stage detector)")
-        self.first_config = DetectorConfig.from_dict(description["config"])
+        self.first_config = config_from_detector_json(description, str(first_stage))
         if config.model.categories != self.first_config.categories:
             raise ValueError(f"the classifier's categories {list(config.model.categories)} are not the first "
                              f"stage's {list(self.first_config.categories)}")
@@ -227,8 +228,11 @@ class CropClassifierTrainer:
         cfg = self.config
         samples = CropSamples(self.frames, self.mined, self.first_config.categories, cfg)
         batches = StepBatches(len(self.frames), cfg.batch_frames, cfg.steps, cfg.seed, start_step=self.step)
+        # The loader draws its workers' base seed from its own generator, not the global one, which
+        # the classifier's dropout uses: a resumed run must continue that stream where the checkpoint left it.
         loader = DataLoader(samples, batch_sampler=batches, collate_fn=collate, num_workers=cfg.workers,
-                            prefetch_factor=4 if cfg.workers else None)
+                            prefetch_factor=4 if cfg.workers else None,
+                            generator=torch.Generator().manual_seed(cfg.seed))
         self.classifier.train()
         loss_fn = torch.nn.CrossEntropyLoss(label_smoothing=cfg.label_smoothing)
         bar = tqdm(total=cfg.steps, initial=self.step, disable=not self.show_progress, unit="step", dynamic_ncols=True)

@@ -217,8 +217,8 @@ class CropClassifierTrainConfig(Config):
             depth (in ``depth_scale_m`` units).
     """
 
-    steps: int = bounded(2000, ge=1)
-    batch_frames: int = bounded(4, ge=1, le=1024)
+    steps: int = bounded(1200, ge=1)
+    batch_frames: int = bounded(8, ge=1, le=1024)
     lr: float = bounded(2e-3, gt=0, le=1)
     weight_decay: float = bounded(1e-4, ge=0, le=1)
     warmup_steps: int = bounded(100, ge=0)

@@ -20,6 +20,8 @@ CONVENTIONS
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from torchvision.ops import roi_align
@@ -50,8 +52,14 @@ def depth_crops(depth_m: np.ndarray | torch.Tensor, boxes_xyxy: np.ndarray | tor
     if len(boxes) == 0:
         return torch.zeros((0, 3, side, side))
     squares = square_crop_boxes(boxes, config.context)
-    planes = torch.stack([depth, (depth > 0).float()])[None]
-    sampled = roi_align(planes, [squares], output_size=side, spatial_scale=1.0, sampling_ratio=2, aligned=True)
+    # Only the part of the image the squares cover is read (one pixel of margin for the bilinear taps).
+    x0, y0 = (int(max(0, math.floor(float(v)) - 1)) for v in squares[:, :2].amin(dim=0))
+    x1, y1 = (int(math.ceil(float(v)) + 1) for v in squares[:, 2:].amax(dim=0))
+    region = depth[y0:max(y0, y1), x0:max(x0, x1)]
+    planes = torch.stack([region, (region > 0).float()])[None]
+    offset = torch.tensor([x0, y0, x0, y0], dtype=squares.dtype)
+    sampled = roi_align(planes, [squares - offset], output_size=side, spatial_scale=1.0, sampling_ratio=2,
+                        aligned=True)
     measured = sampled[:, 1] > 0.5
     crop_depth = torch.where(measured, sampled[:, 0] / sampled[:, 1].clamp(min=1e-6), torch.nan)
     reference = _reference_depth(crop_depth)

@@ -55,6 +55,7 @@ def samples(tmp_path_factory) -> dict[str, tuple[Any, Any]]:
         "zenoh_config": (str(root / "zenoh.json5"), root / "zenoh.json5"),
         "category_map": (str(root / "categories.json"), root / "categories.json"),
         "detector": (str(root / "ckpt"), str(root / "ckpt")),
+        "first_stage": (str(root / "ckpt"), root / "ckpt"),
         "zenoh_connect": (["tcp/127.0.0.1:7001", "tcp/127.0.0.1:7002"], ["tcp/127.0.0.1:7001", "tcp/127.0.0.1:7002"]),
         "zenoh_listen": (["tcp/127.0.0.1:7003"], ["tcp/127.0.0.1:7003"]),
         "up.zenoh_listen": ("tcp/127.0.0.1:7004", "tcp/127.0.0.1:7004"),  # the one router endpoint

@@ -11,7 +11,14 @@ import torch
 from fsnet.shared.bop import read_bop_frames
 from fsnet.shared.categories import CATEGORIES
 from fsnet.shared.detection.checkpoint import DetectorCheckpointError, load_detector, save_detector
-from fsnet.shared.detection.classifier import CLASSIFIER_ATTRIBUTE, attach_classifier, rescore, worth_classifying
+from fsnet.shared.detection.classifier import (
+    CLASSIFIER_ATTRIBUTE,
+    attach_classifier,
+    crop_probabilities,
+    inference_classifier,
+    rescore,
+    worth_classifying,
+)
 from fsnet.shared.detection.classifier_train import MINED_FILE, CropClassifierTrainer
 from fsnet.shared.detection.config import (
     CropClassifierConfig,
@@ -26,6 +33,7 @@ from fsnet.shared.detection.model import build_detector
 from fsnet.shared.detection.train import DetectorTrainer
 from fsnet.shared.train.loop import RunExistsError
 from tests.datasets import write_tiny_dataset
+from tests.shared.test_detection import NO_AUGMENT
 
 CROPS = CropClassifierConfig(side_px=32)
 MIN_PIXELS = 16  # the tiny frames are 160 x 120
@@ -125,6 +133,14 @@ def test_a_two_stage_folder_round_trips_and_needs_the_focal_length(tmp_path):
     for (name, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items(), strict=True):
         assert torch.equal(a, b), name
     assert any(name.startswith(f"{CLASSIFIER_ATTRIBUTE}.") for name in loaded.state_dict())
+    # Served through a copy with batch norm folded in, identical boxes cropped once: the same probabilities.
+    classifier = getattr(loaded, CLASSIFIER_ATTRIBUTE).eval()
+    depth = np.random.default_rng(0).uniform(0.5, 1.5, (120, 160)).astype(np.float32)
+    boxes = torch.tensor([[10.0, 10, 60, 50], [70, 20, 150, 110], [10, 10, 60, 50]])
+    with torch.inference_mode():
+        plain = torch.softmax(classifier(depth_crops(depth, boxes, 200.0, CROPS)), dim=1)
+        served = crop_probabilities(inference_classifier(classifier), depth, boxes, 200.0, CROPS)
+    assert torch.allclose(served, plain, atol=1e-5) and torch.equal(served[0], served[2])
     detector = Detector.load(tmp_path / "two")
     assert detector.needs_focal_length
     depth = np.full((120, 160), 1.0, np.float32)
@@ -151,11 +167,12 @@ def test_a_two_stage_folder_round_trips_and_needs_the_focal_length(tmp_path):
 # --- training -----------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def first_stage(tmp_path_factory):
-    """A tiny rendered set and a first stage trained on it for a few steps."""
+    """A tiny rendered set and a first stage that has learnt it (tests/shared/test_detection.py's recipe)."""
     root = tmp_path_factory.mktemp("classifier")
-    data = write_tiny_dataset(root / "tiny", "train", scenes=3, views=2, seed=5)
-    config = DetectorTrainConfig(steps=30, batch_size=6, lr=2e-3, warmup_steps=5, workers=0,
-                                 min_visible_pixels=MIN_PIXELS, model=DetectorConfig(max_side_px=160))
+    data = write_tiny_dataset(root / "tiny", "train", scenes=4, views=2, seed=3)
+    config = DetectorTrainConfig(steps=80, batch_size=8, lr=2e-3, warmup_steps=10, workers=0,
+                                 min_visible_pixels=MIN_PIXELS, model=DetectorConfig(max_side_px=160),
+                                 augment=NO_AUGMENT)
     DetectorTrainer(config, [data], root / "first", show_progress=False).run()
     return data, root / "first"
 

@@ -31,8 +31,8 @@ from fsnet.shared.detection.config import DetectorTrainConfig
 from fsnet.shared.detection.detector import Detector
 from fsnet.shared.detection.train import DetectorTrainer
 from fsnet.shared.messages import REAL275_INTRINSICS, Frame
-from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE
 from fsnet.shared.messages.images import encode_color_png, encode_depth_png
+from fsnet.shared.messages.pose import DEFAULT_MIN_SCORE
 from fsnet.shared.render import DepthNoiseConfig, FrameRenderer, FrameSeeds, PyrenderBackend, SceneConfig, SceneSampler
 from fsnet.shared.shapes import ShapeSource
 from fsnet.tools.bench.report import machine_description, percentile_ms

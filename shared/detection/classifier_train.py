@@ -41,7 +41,8 @@ from fsnet.shared.detection.config import CropClassifierTrainConfig
 from fsnet.shared.detection.crops import depth_crops
 from fsnet.shared.detection.detector import Detector
 from fsnet.shared.detection.metrics import box_iou_xyxy
-from fsnet.shared.train.checkpoint import SavedCheckpoint, latest_checkpoint, load_checkpoint, rng_state, set_rng_state
+from fsnet.shared.detection.train import restore_run
+from fsnet.shared.train.checkpoint import LoadedCheckpoint, SavedCheckpoint, rng_state
 from fsnet.shared.train.loop import TRAIN_CONFIG_JSON, RunExistsError, check_new_run, write_run_checkpoint
 from fsnet.shared.train.metrics import MetricsLog, plot_losses
 from fsnet.shared.train.optimizer import set_learning_rate
@@ -49,8 +50,6 @@ from fsnet.shared.train.optimizer import set_learning_rate
 log = logging.getLogger(__name__)
 
 MINED_FILE = "mined.npz"
-#: What a resumed run may change (see shared/detection/train.py's list).
-FREE_ON_RESUME = ("steps", "workers", "checkpoint_every", "keep_last", "log_every")
 
 
 @dataclass(frozen=True)
@@ -205,23 +204,11 @@ class CropClassifierTrainer:
         return mined
 
     def _resume(self) -> None:
-        latest = latest_checkpoint(self.run_dir)
-        if latest is None:
-            return
-        ckpt = load_checkpoint(latest)
-        saved = ckpt.train_state.get("config")
-        free = dict.fromkeys(FREE_ON_RESUME)
-        if not isinstance(saved, dict) or {**saved, **free} != {**self.config.to_dict(), **free}:
-            raise RunExistsError(f"{self.run_dir} holds a classifier run with another configuration (its "
-                                 f"{TRAIN_CONFIG_JSON}): resume it with the same settings, or choose a new --out")
-        if ckpt.train_state.get("first_stage_sha256") != self.first_sha:
-            raise RunExistsError(f"{self.run_dir} was trained over another first stage than {self.first_stage}")
-        self.model.load_state_dict(ckpt.model_state, strict=True)
-        if ckpt.optimizer_state is not None:
-            self.optimizer.load_state_dict(ckpt.optimizer_state)
-        set_rng_state(ckpt.train_state["rng"], {})
-        self.step = ckpt.step
-        log.info("resumed %s at step %d", latest, self.step)
+        def same_first_stage(ckpt: LoadedCheckpoint) -> None:
+            if ckpt.train_state.get("first_stage_sha256") != self.first_sha:
+                raise RunExistsError(f"{self.run_dir} was trained over another first stage than {self.first_stage}")
+        self.step = restore_run(self.run_dir, self.config, self.model, self.optimizer, "classifier",
+                                check=same_first_stage)
 
     def run(self, stop: threading.Event | None = None) -> ClassifierTrainResult:
         stop = stop or threading.Event()

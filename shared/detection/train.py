@@ -29,21 +29,59 @@ from tqdm import tqdm
 
 import fsnet.shared
 from fsnet.shared.bop.reader import ObjectMapping
+from fsnet.shared.config import Config
 from fsnet.shared.data.steps import StepBatches
 from fsnet.shared.detection.checkpoint import config_from_detector_json, detector_json
 from fsnet.shared.detection.config import DetectorTrainConfig
 from fsnet.shared.detection.data import DetectionFrames, collate
 from fsnet.shared.detection.model import build_detector
-from fsnet.shared.train.checkpoint import SavedCheckpoint, latest_checkpoint, load_checkpoint, rng_state, set_rng_state
+from fsnet.shared.train.checkpoint import (
+    LoadedCheckpoint,
+    SavedCheckpoint,
+    latest_checkpoint,
+    load_checkpoint,
+    rng_state,
+    set_rng_state,
+)
 from fsnet.shared.train.loop import TRAIN_CONFIG_JSON, RunExistsError, check_new_run, write_run_checkpoint
 from fsnet.shared.train.metrics import MetricsLog, plot_losses
 from fsnet.shared.train.optimizer import set_learning_rate
 
 log = logging.getLogger(__name__)
 
-#: What a resumed run may change: how long it runs (the cosine stretches to the new end) and how it
-#: logs, reads and saves. Everything else would make the resumed run another run.
+#: What a resumed run of either stage may change: how long it runs (the cosine stretches to the new end)
+#: and how it logs, reads and saves. Everything else would make the resumed run another run.
 FREE_ON_RESUME = ("steps", "workers", "checkpoint_every", "keep_last", "log_every")
+
+
+def restore_run(run_dir: Path, config: Config, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+                what: str, *, map_location: str | torch.device = "cpu",
+                check: Callable[[LoadedCheckpoint], None] | None = None) -> int:
+    """Continue a detector run (either stage) from its newest checkpoint: the weights, optimiser and RNG
+    states are restored and its step returned (0 when it has none yet).
+
+    Raises:
+        RunExistsError: the run was saved with another config (but for :data:`FREE_ON_RESUME`), or
+            ``check`` refused the checkpoint.
+    """
+    latest = latest_checkpoint(run_dir)
+    if latest is None:
+        return 0
+    ckpt = load_checkpoint(latest, map_location=map_location)
+    saved = ckpt.train_state.get("config")
+    free = dict.fromkeys(FREE_ON_RESUME)
+    if not isinstance(saved, dict) or {**saved, **free} != {**config.to_dict(), **free}:
+        raise RunExistsError(f"{run_dir} holds a {what} run with another configuration (its {TRAIN_CONFIG_JSON}): "
+                             "resume it with the same settings, or choose a new --out")
+    config_from_detector_json(ckpt.model_json, str(latest))
+    if check is not None:
+        check(ckpt)
+    model.load_state_dict(ckpt.model_state, strict=True)
+    if ckpt.optimizer_state is not None:
+        optimizer.load_state_dict(ckpt.optimizer_state)
+    set_rng_state(ckpt.train_state["rng"], {})
+    log.info("resumed %s at step %d", latest, ckpt.step)
+    return ckpt.step
 
 
 @dataclass(frozen=True)
@@ -87,23 +125,8 @@ class DetectorTrainer:
         self.metrics = MetricsLog(self.run_dir, resume_step=self.step)
 
     def _resume(self) -> None:
-        latest = latest_checkpoint(self.run_dir)
-        if latest is None:
-            return
-        ckpt = load_checkpoint(latest, map_location=self.device)
-        saved = ckpt.train_state.get("config")
-        free = dict.fromkeys(FREE_ON_RESUME)
-        if not isinstance(saved, dict) or {**saved, **free} != {**self.config.to_dict(), **free}:
-            raise RunExistsError(f"{self.run_dir} holds a detector run with another configuration "
-                                     f"(its {TRAIN_CONFIG_JSON}): resume it with the same settings, or choose a "
-                                     "new --out")
-        config_from_detector_json(ckpt.model_json, str(latest))
-        self.model.load_state_dict(ckpt.model_state, strict=True)
-        if ckpt.optimizer_state is not None:
-            self.optimizer.load_state_dict(ckpt.optimizer_state)
-        set_rng_state(ckpt.train_state["rng"], {})
-        self.step = ckpt.step
-        log.info("resumed %s at step %d", latest, self.step)
+        self.step = restore_run(self.run_dir, self.config, self.model, self.optimizer, "detector",
+                                map_location=self.device)
 
     def _loader(self) -> DataLoader:
         cfg = self.config
